@@ -1,0 +1,1 @@
+"""The world side of flyhil: physics, cage, emulated devices, scenarios and reports."""

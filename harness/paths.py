@@ -1,0 +1,25 @@
+"""Where the data folders (airframes/, scenarios/) are, from a checkout or from an installed copy."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+_CHECKOUT = Path(__file__).resolve().parent.parent
+
+
+def data_dir(name: str) -> Path:
+    """The folder `name` ("airframes" or "scenarios").
+
+    Looked for in $FLYHIL_DATA, then beside the package (a checkout or an editable install), then under
+    <prefix>/share/flyhil (a wheel install, see pyproject's data-files).
+    """
+    candidates = []
+    if env := os.environ.get("FLYHIL_DATA"):
+        candidates.append(Path(env) / name)
+    candidates += [_CHECKOUT / name, Path(sys.prefix) / "share" / "flyhil" / name]
+    for path in candidates:
+        if path.is_dir():
+            return path
+    raise FileNotFoundError(f"no {name}/ folder found; looked in: {', '.join(map(str, candidates))}")
