@@ -25,6 +25,8 @@ SLUG_FT2 = 1.3558179483314  # kg m^2 per slug ft^2
 LB = 0.45359237  # kg per pound (mass)
 INCH = 0.0254
 
+jsbsim.FGJSBBase().debug_lvl = 0  # JSBSim's start-up banner and load chatter would drown the harness's output
+
 
 @dataclass(frozen=True)
 class SimConfig:

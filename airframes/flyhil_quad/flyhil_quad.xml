@@ -502,6 +502,9 @@
     <axis name="X"/>
     <axis name="Y"/>
     <axis name="Z"/>
+    <axis name="ROLL"/>
+    <axis name="PITCH"/>
+    <axis name="YAW"/>
   </aerodynamics>
 
   <external_reactions>

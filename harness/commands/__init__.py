@@ -1,0 +1,1 @@
+"""Subcommands of the `flyhil` command (see harness/cli.py)."""
