@@ -14,6 +14,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import jsbsim
 
@@ -24,6 +25,7 @@ LBF = 4.4482216152605  # newtons per pound-force
 SLUG_FT2 = 1.3558179483314  # kg m^2 per slug ft^2
 LB = 0.45359237  # kg per pound (mass)
 INCH = 0.0254
+G = 9.80665  # the airframe's planet is built to give exactly this at the cage floor
 
 jsbsim.FGJSBBase().debug_lvl = 0  # JSBSim's start-up banner and load chatter would drown the harness's output
 
@@ -52,8 +54,9 @@ class Start:
     rotor_speed_rad_s: float = 0.0  # all four rotors already spinning at this speed
 
 
-@dataclass(frozen=True, slots=True)
-class SimState:
+class SimState(NamedTuple):
+    """One instant of the flight. A NamedTuple, not a dataclass: it is built 2000 times per simulated second."""
+
     t_s: float
     position_m: tuple[float, float, float]
     velocity_mps: tuple[float, float, float]
@@ -67,6 +70,10 @@ class SimState:
     charge_used_ah: float
     soc: float
     wall_force_n: float  # magnitude of the cage's push on the frame (walls, ceiling; not the floor)
+
+
+class AirframeError(ValueError):
+    """The airframe's JSBSim file did not load."""
 
 
 class SimDiverged(RuntimeError):
@@ -99,8 +106,13 @@ class Sim:
         fdm.set_aircraft_path(str(aircraft_root))
         # dt must be set before loading: JSBSim computes constant filter coefficients at load time.
         fdm.set_dt(self.config.dt_s)
-        if not fdm.load_model(self.airframe.jsbsim_model):
-            raise RuntimeError(f"JSBSim could not load airframe {aircraft_root / self.airframe.jsbsim_model}")
+        xml = aircraft_root / self.airframe.jsbsim_model / f"{self.airframe.jsbsim_model}.xml"
+        try:
+            loaded = fdm.load_model(self.airframe.jsbsim_model)
+        except Exception as e:  # JSBSim raises its own exception types with the parser's message
+            raise AirframeError(f"JSBSim could not load airframe {xml}: {str(e).strip()}") from e
+        if not loaded:
+            raise AirframeError(f"JSBSim could not load airframe {xml} (see JSBSim's message above)")
         fdm["simulation/gravity-model"] = 0  # GM / r^2 on the airframe's J2-free planet
         (x0, x1), (y0, y1), (_, z1) = self.config.cage.bounds
         self._cage_props = {"cage/x-min-m": x0, "cage/x-max-m": x1, "cage/y-min-m": y0, "cage/y-max-m": y1,
@@ -166,9 +178,12 @@ class Sim:
         """CG height of the drone standing on its legs on the floor."""
         return self._leg_depth_m
 
-    def hover_rotor_speed(self) -> float:
-        """Rotor speed at which four rotors carry the current mass exactly."""
-        return math.sqrt(self._fdm["inertia/weight-lbs"] * LBF / (4 * self._fdm["motor/kT"]))
+    def hover_rotor_speed(self, overrides: Overrides | None = None) -> float:
+        """Rotor speed at which four rotors carry the airframe (with these overrides) exactly."""
+        ov = overrides or Overrides()
+        mass = self.nominal_mass_kg if ov.mass_kg is None else ov.mass_kg
+        kT = self._nominal["motor/kT"] * (ov.thrust_scale or 1.0)
+        return math.sqrt(mass * G / (4 * kT))
 
     def reset(self, start: Start | None = None, overrides: Overrides | None = None) -> SimState:
         """Put the drone at `start` with fresh battery accounting, without reloading (unless inertia changes).
@@ -196,6 +211,12 @@ class Sim:
             "ic/vn-fps": vy / FT, "ic/ve-fps": vx / FT, "ic/vd-fps": -vz / FT,
             "ic/p-rad_sec": p, "ic/q-rad_sec": -q, "ic/r-rad_sec": -r,
         }  # fmt: skip
+        # JSBSim sets each initial Euler angle by re-deriving the other two from its previous orientation,
+        # so the last bits of a start attitude would depend on the episode before. Zeroing the attitude
+        # (twice: the first pass leaves ~1e-17 residues) makes every reset start from the same orientation.
+        for _ in range(3):
+            for k in ("ic/phi-rad", "ic/theta-rad", "ic/psi-true-rad"):
+                fdm[k] = 0.0
         for k, v in (ic | self._cage_props).items():
             fdm[k] = v
         fdm["motor/kT"] = self._nominal["motor/kT"] * (ov.thrust_scale or 1.0)
@@ -216,6 +237,9 @@ class Sim:
             set_cmd(0.0)
         for set_force in self._dist:
             set_force(0.0)
+        # run_ic seeds the integrators with forces from the models' previous pass, which still belong to
+        # the last episode (a wall contact, say); a second pass sees only this episode's forces.
+        fdm.run_ic()
         fdm.run_ic()
         return self.state()
 
@@ -239,6 +263,11 @@ class Sim:
             self._dist[1](fx)  # east
             self._dist[2](-fz)  # down
         self._fdm.run()
+
+    @property
+    def fdm(self) -> jsbsim.FGFDMExec:
+        """The JSBSim instance, for reading any property (tests, tools); write only declared inputs."""
+        return self._fdm
 
     @property
     def time_s(self) -> float:
@@ -280,8 +309,7 @@ def trim_hover_command(sim: Sim, overrides: Overrides | None = None, settle_s: f
     steps = round(settle_s / sim.config.dt_s)
     for _ in range(20):
         mid = (lo + hi) / 2
-        sim.reset(Start(position_m=(0.0, 0.0, 1.2), rotor_speed_rad_s=0.0), overrides)
-        sim.reset(Start(position_m=(0.0, 0.0, 1.2), rotor_speed_rad_s=sim.hover_rotor_speed()), overrides)
+        sim.reset(Start(position_m=(0.0, 0.0, 1.2), rotor_speed_rad_s=sim.hover_rotor_speed(overrides)), overrides)
         for _ in range(steps):
             sim.step((mid, mid, mid, mid))
         if sim.state().velocity_mps[2] > 0:

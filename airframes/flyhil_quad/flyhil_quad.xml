@@ -149,12 +149,18 @@
     <property value="4">battery/cells</property>
     <!-- Raspberry Pi 4, flight controller and 24 ToF sensors through the BEC, seen at pack voltage (estimate). -->
     <property value="0.35">battery/avionics-current-A</property>
+    <!-- State carried from frame to frame; declared so that a reset restores it. -->
+    <property value="0">battery/charge-used-ah</property>
+    <property value="0">battery/current-A</property>
 
     <channel name="battery">
-      <integrator name="battery/charge-used-ah">
-        <input>battery/current-A</input>
-        <c1>0.000277777777778</c1>
-      </integrator>
+      <!-- Accumulated by hand rather than with an <integrator>: a reset then restores it to its declared 0,
+           and JSBSim's run_ic pass (dt = 0) adds nothing. -->
+      <fcs_function name="battery/charge-used-ah">
+        <function> <sum> <property>battery/charge-used-ah</property>
+          <product> <property>battery/current-A</property> <property>simulation/dt</property>
+            <value>0.000277777777778</value> </product> </sum> </function>
+      </fcs_function>
       <fcs_function name="battery/soc">
         <function>
           <difference>
@@ -466,7 +472,9 @@
   </system>
 
   <!-- Body drag: rotor drag, linear in air speed, plus form drag, quadratic (estimates: 0.25 / 0.15 N s/m
-       linear, CdA 0.010 / 0.030 m^2 horizontally / vertically). Air speed includes any JSBSim wind. -->
+       linear, CdA 0.010 / 0.030 m^2 horizontally / vertically). The cage air is still, so drag uses the
+       ground-relative body velocity: JSBSim's initial-condition code leaves ~1e-16 fps of "wind" that
+       depends on the previous episode, which would otherwise break bit-identical resets. -->
   <system name="drag">
     <property value="0.25">drag/linear-xy-N_s_m</property>
     <property value="0.15">drag/linear-z-N_s_m</property>
@@ -474,24 +482,24 @@
     <property value="0.030">drag/cda-z-m2</property>
     <channel name="drag">
       <fcs_function name="drag/x-lbf">
-        <function> <product> <value>-0.224809</value> <property>velocities/u-aero-fps</property> <value>0.3048</value>
+        <function> <product> <value>-0.224809</value> <property>velocities/u-fps</property> <value>0.3048</value>
           <sum> <property>drag/linear-xy-N_s_m</property>
             <product> <value>0.5</value> <property>atmosphere/rho-slugs_ft3</property> <value>515.379</value>
-              <property>drag/cda-xy-m2</property> <abs> <property>velocities/u-aero-fps</property> </abs> <value>0.3048</value>
+              <property>drag/cda-xy-m2</property> <abs> <property>velocities/u-fps</property> </abs> <value>0.3048</value>
             </product> </sum> </product> </function>
       </fcs_function>
       <fcs_function name="drag/y-lbf">
-        <function> <product> <value>-0.224809</value> <property>velocities/v-aero-fps</property> <value>0.3048</value>
+        <function> <product> <value>-0.224809</value> <property>velocities/v-fps</property> <value>0.3048</value>
           <sum> <property>drag/linear-xy-N_s_m</property>
             <product> <value>0.5</value> <property>atmosphere/rho-slugs_ft3</property> <value>515.379</value>
-              <property>drag/cda-xy-m2</property> <abs> <property>velocities/v-aero-fps</property> </abs> <value>0.3048</value>
+              <property>drag/cda-xy-m2</property> <abs> <property>velocities/v-fps</property> </abs> <value>0.3048</value>
             </product> </sum> </product> </function>
       </fcs_function>
       <fcs_function name="drag/z-lbf">
-        <function> <product> <value>-0.224809</value> <property>velocities/w-aero-fps</property> <value>0.3048</value>
+        <function> <product> <value>-0.224809</value> <property>velocities/w-fps</property> <value>0.3048</value>
           <sum> <property>drag/linear-z-N_s_m</property>
             <product> <value>0.5</value> <property>atmosphere/rho-slugs_ft3</property> <value>515.379</value>
-              <property>drag/cda-z-m2</property> <abs> <property>velocities/w-aero-fps</property> </abs> <value>0.3048</value>
+              <property>drag/cda-z-m2</property> <abs> <property>velocities/w-fps</property> </abs> <value>0.3048</value>
             </product> </sum> </product> </function>
       </fcs_function>
     </channel>
