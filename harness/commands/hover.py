@@ -34,9 +34,8 @@ def run(args: argparse.Namespace) -> int:
     overrides = Overrides(soc=args.soc)
     sim = Sim(SimConfig(dt_s=args.dt))
     cmd = trim_hover_command(sim, overrides)
-    sim.reset(
-        Start(position_m=(x, y, z), rpy_rad=(0.0, 0.0, yaw), rotor_speed_rad_s=sim.hover_rotor_speed(overrides)), overrides
-    )
+    start = Start(position_m=(x, y, z), rpy_rad=(0.0, 0.0, yaw), rotor_speed_rad_s=sim.hover_rotor_speed(overrides))
+    sim.reset(start, overrides)
     steps = round(args.seconds / args.dt)
     u = (cmd, cmd, cmd, cmd)
     t0 = time.perf_counter()
