@@ -211,11 +211,12 @@ class Sim:
             "ic/vn-fps": vy / FT, "ic/ve-fps": vx / FT, "ic/vd-fps": -vz / FT,
             "ic/p-rad_sec": p, "ic/q-rad_sec": -q, "ic/r-rad_sec": -r,
         }  # fmt: skip
-        # JSBSim sets each initial Euler angle by re-deriving the other two from its previous orientation,
-        # so the last bits of a start attitude would depend on the episode before. Zeroing the attitude
-        # (twice: the first pass leaves ~1e-17 residues) makes every reset start from the same orientation.
+        # JSBSim derives each initial-condition setting from the ones before it (an Euler angle re-derives
+        # the other two from the previous orientation, a latitude uses the previous radius), so the last
+        # bits of a start would depend on the episode before. Zeroing every setting first (three passes:
+        # one leaves ~1e-17 residues) makes each reset start from the same place.
         for _ in range(3):
-            for k in ("ic/phi-rad", "ic/theta-rad", "ic/psi-true-rad"):
+            for k in ic:
                 fdm[k] = 0.0
         for k, v in (ic | self._cage_props).items():
             fdm[k] = v

@@ -224,7 +224,7 @@ def reference_flight(sim: Sim, hover_cmd: float) -> list:
     return out
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     start=st.tuples(st.floats(-1.3, 1.3), st.floats(-1.3, 1.3), st.floats(0.2, 2.2)),
     velocity=st.tuples(st.floats(-6, 6), st.floats(-6, 6), st.floats(-6, 6)),
@@ -247,7 +247,7 @@ def test_start_pose_and_velocity_are_what_reset_was_given(sim):
     start = Start(position_m=(0.4, -0.7, 1.3), rpy_rad=(0.2, -0.1, 2.5), velocity_mps=(0.5, -0.3, 0.2),
                   body_rates_rps=(0.1, -0.2, 0.3))  # fmt: skip
     s = sim.reset(start)
-    assert s.position_m == pytest.approx(start.position_m, abs=1e-9)
+    assert s.position_m == pytest.approx(start.position_m, abs=1e-8)  # JSBSim holds ~R + h: 1e-9 m steps
     assert s.rpy_rad == pytest.approx(start.rpy_rad, abs=1e-9)
     assert s.velocity_mps == pytest.approx(start.velocity_mps, abs=1e-9)
     assert s.body_rates_rps == pytest.approx(start.body_rates_rps, abs=1e-9)
