@@ -54,5 +54,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"final attitude     roll {roll:+.2f}  pitch {pitch:+.2f}  yaw {yaw_end:+.2f} deg")
     print(f"battery            {s.battery_voltage_v:.3f} V at {s.battery_current_a:.2f} A, "
           f"{s.charge_used_ah * 1000:.1f} mAh used, state of charge {s.soc:.3f}")  # fmt: skip
+    print(f"hover command now  {trim_hover_command(sim, Overrides(soc=s.soc)):.4f} (the drained battery needs more)")
     print(f"simulated          {s.t_s:.2f} s in {wall:.2f} s wall: real-time factor {s.t_s / wall:.1f}")
     return 0
