@@ -1,0 +1,65 @@
+"""Betaflight 3.5's mode boxes (interface/msp_box.c, fc/rc_modes.h) and arming-disable flags (fc/runtime_config.h).
+
+A box has an internal id (boxId_e order, which STATUS flag bits and BOXNAMES follow) and a permanent id
+(what MSP_SET_MODE_RANGE and MSP_BOXIDS carry). Only the boxes 3.5's initActiveBoxIds enables for this board
+are "active": it has an accelerometer but no baro, mag or GPS, flies DShot, logs to flash, has an OSD, a
+camera-control pin and a VTX.
+"""
+
+from __future__ import annotations
+
+# (name, permanent id) in boxId_e order, active ones only.
+ACTIVE_BOXES: tuple[tuple[str, int], ...] = (
+    ("ARM", 0),
+    ("ANGLE", 1),
+    ("HORIZON", 2),
+    ("HEADFREE", 6),
+    ("FAILSAFE", 27),
+    ("HEADADJ", 7),
+    ("BEEPER", 13),
+    ("OSD DISABLE SW", 19),
+    ("BLACKBOX", 26),
+    ("AIR MODE", 28),
+    ("FPV ANGLE MIX", 30),
+    ("BLACKBOX ERASE (>30s)", 31),
+    ("CAMERA CONTROL 1", 32),
+    ("CAMERA CONTROL 2", 33),
+    ("CAMERA CONTROL 3", 34),
+    ("FLIP OVER AFTER CRASH", 35),
+    ("PREARM", 36),
+    ("VTX PIT MODE", 39),
+    ("PARALYZE", 45),
+)
+# Every box 3.5 knows (findBoxByPermanentId accepts these even when inactive).
+KNOWN_PERMANENT_IDS = frozenset({*range(0, 38), *range(39, 47)})
+BOX_ARM, BOX_ANGLE, BOX_HORIZON, BOX_FAILSAFE, BOX_AIRMODE, BOX_PREARM = 0, 1, 2, 27, 28, 36  # permanent ids
+
+# Arming-disable flag bits, 3.5 numbering (4.x inserted CRASH at bit 6 and renumbered the rest).
+ARMING_DISABLED_NO_GYRO = 1 << 0
+ARMING_DISABLED_FAILSAFE = 1 << 1
+ARMING_DISABLED_RX_FAILSAFE = 1 << 2  # "RXLOSS"
+ARMING_DISABLED_BAD_RX_RECOVERY = 1 << 3
+ARMING_DISABLED_BOXFAILSAFE = 1 << 4
+ARMING_DISABLED_RUNAWAY_TAKEOFF = 1 << 5
+ARMING_DISABLED_THROTTLE = 1 << 6
+ARMING_DISABLED_ANGLE = 1 << 7
+ARMING_DISABLED_BOOT_GRACE_TIME = 1 << 8
+ARMING_DISABLED_NOPREARM = 1 << 9
+ARMING_DISABLED_LOAD = 1 << 10
+ARMING_DISABLED_CALIBRATING = 1 << 11
+ARMING_DISABLED_CLI = 1 << 12
+ARMING_DISABLED_CMS_MENU = 1 << 13
+ARMING_DISABLED_OSD_MENU = 1 << 14
+ARMING_DISABLED_BST = 1 << 15
+ARMING_DISABLED_MSP = 1 << 16
+ARMING_DISABLED_PARALYZE = 1 << 17
+ARMING_DISABLED_GPS = 1 << 18
+ARMING_DISABLED_ARM_SWITCH = 1 << 19
+ARMING_DISABLE_FLAGS_COUNT = 20
+ARMING_DISABLE_FLAG_NAMES = ("NOGYRO", "FAILSAFE", "RXLOSS", "BADRX", "BOXFAILSAFE", "RUNAWAY", "THROTTLE", "ANGLE",
+                             "BOOTGRACE", "NOPREARM", "LOAD", "CALIB", "CLI", "CMS", "OSD", "BST", "MSP", "PARALYZE",
+                             "GPS", "ARMSWITCH")  # fmt: skip
+
+
+def arming_disable_flag_names(flags: int) -> list[str]:
+    return [name for i, name in enumerate(ARMING_DISABLE_FLAG_NAMES) if flags & (1 << i)]
