@@ -17,7 +17,8 @@ The part's behaviour, as modelled here:
   every ranging; with bit5 clear, bits 1:0 pick the distance window against SYSTEM__THRESH_LOW/HIGH.
 - TEST_MODE__CTRL nonzero starts a device test (the full API's reference-SPAD characterisation); it ends
   `TEST_S` later with the interrupt raised, the reference SPAD results in place and no error status.
-- The first ranging after a start reports RANGECOMPLETE_NO_WRAP_CHECK instead of RANGECOMPLETE.
+- RESULT__STREAM_COUNT restarts at 0 with each start (then wraps 255 -> 128); that first ranging reports
+  RANGECOMPLETE_NO_WRAP_CHECK instead of RANGECOMPLETE, having no earlier ranging to check wrap-around with.
 """
 
 from __future__ import annotations
@@ -73,7 +74,6 @@ class VL53L1X:
         self._ranging_end_s = math.inf
         self._ranging_setup: RangingSetup | None = None
         self._next_start_s = math.inf
-        self._first_since_start = True
         self._test_end_s = math.inf
         self._interrupt = False
         self._stream_count = -1
@@ -185,7 +185,7 @@ class VL53L1X:
                 return
             self._stop()
             self._mode = mode
-            self._first_since_start = True
+            self._stream_count = -1  # the first ranging after a start is stream count 0
             self._start_ranging(t_s)
         else:
             self._stop()
@@ -223,9 +223,8 @@ class VL53L1X:
             return  # the host has not cleared the last one: this ranging is lost
         r = self._measure(setup)
         status = r.raw_status
-        if status == R.RANGECOMPLETE and self._first_since_start:
+        if status == R.RANGECOMPLETE and self._stream_count < 0:
             status = R.RANGECOMPLETE_NO_WRAP_CHECK
-        self._first_since_start = False
         self._write_result(r, status)
         if self._interrupt_wanted(r):
             self._raise_interrupt()
