@@ -1,0 +1,174 @@
+"""The paper's "Data Processing": from one step's raw samples to the model's normalised observation.
+
+- Everything is normalised to [-1, 1] from known sensor limits (LIMITS) and clipped there.
+- Quaternions become the 6D rotation representation (the first two columns of the rotation matrix).
+- The mocap position is mapped into the drone's heading frame (rotated by minus its yaw about z), so that it
+  and the roll and pitch commands share a frame; velocities likewise. The goal marker is left as it is.
+- MocapVel's velocity is a backward difference of the (already filtered) mocap positions.
+- LiDAR: a weighted moving average over the last 5 readings, rates by a backward difference over the same
+  window, and (LiDARVel) a Cartesian velocity: the least-squares v with rate_i = -(u_i . v) over the sensors'
+  boresights u_i, which averages sensors facing the same way and subtracts those facing the opposite way.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from learner.streams import STEP_S, SUB_STEP_S, StepWindow, config_streams
+
+# Known limits, (low, high) per component. Roll and pitch in degrees as MSP_ATTITUDE gives them, yaw
+# wrapped to (-180, 180]; acceleration in g (MSP_RAW_IMU at 512 LSB/g); a 4S pack from 3.2 to 4.2 V per cell;
+# heading-frame position within the cage's diagonal; speeds a 4-inch quad reaches in a 3 m cage.
+LIMITS = {
+    "lidar_range_m": (0.0, 4.0),
+    "lidar_rate_mps": (-4.0, 4.0),
+    "attitude_deg": (-180.0, 180.0),
+    "acc_g": (-4.0, 4.0),
+    "battery_v": (12.8, 16.8),
+    "yaw_rad": (-np.pi, np.pi),
+    "position_xy_m": (-2.2, 2.2),
+    "position_z_m": (0.0, 2.4),
+    "velocity_mps": (-4.0, 4.0),
+}
+WMA_WEIGHTS = np.array([1.0, 2.0, 3.0, 4.0, 5.0]) / 15.0  # oldest .. newest
+
+
+def normalise(x: np.ndarray, lo, hi) -> np.ndarray:
+    return np.clip(2.0 * (np.asarray(x, dtype=np.float64) - lo) / (np.asarray(hi) - lo) - 1.0, -1.0, 1.0)
+
+
+def quat_to_rotation(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def rotation_6d(q: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions -> (..., 6): the first two columns of the rotation matrix, column by column."""
+    r = quat_to_rotation(q)
+    return np.concatenate([r[..., :, 0], r[..., :, 1]], axis=-1)
+
+
+def yaw_of(q: np.ndarray) -> np.ndarray:
+    r = quat_to_rotation(q)
+    return np.arctan2(r[..., 1, 0], r[..., 0, 0])
+
+
+def to_heading_frame(v: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Rotate (..., 3) cage-frame vectors by -yaw about z."""
+    v = np.asarray(v, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1], v[..., 2]], axis=-1)
+
+
+class BackwardDifference:
+    """Velocity from successive positions: (p_k - p_{k-lag}) / (lag dt), once lag samples exist."""
+
+    def __init__(self, dt: float = SUB_STEP_S, lag: int = 4) -> None:
+        self.dt, self.lag = dt, lag
+        self._history: deque[np.ndarray] = deque(maxlen=lag + 1)
+
+    def __call__(self, position) -> np.ndarray:
+        self._history.append(np.asarray(position, dtype=np.float64))
+        if len(self._history) < 2:
+            return np.zeros(3)
+        n = len(self._history) - 1
+        return (self._history[-1] - self._history[0]) / (n * self.dt)
+
+
+class LidarFilter:
+    """The paper's LiDAR processing: 5-reading weighted moving average and backward-difference rates.
+
+    A reading that is not finite (the sensor gave no valid range) is replaced by the sensor's last valid
+    one, or the maximum range if it never had one.
+    """
+
+    def __init__(self, n_sensors: int = 24, max_range_m: float = LIMITS["lidar_range_m"][1]) -> None:
+        self._readings: deque[np.ndarray] = deque(maxlen=len(WMA_WEIGHTS))
+        self._last_valid = np.full(n_sensors, max_range_m)
+
+    def __call__(self, ranges_m) -> tuple[np.ndarray, np.ndarray]:
+        r = np.asarray(ranges_m, dtype=np.float64)
+        r = np.where(np.isfinite(r), r, self._last_valid)
+        self._last_valid = r
+        self._readings.append(r)
+        window = np.stack(self._readings)
+        # Until five readings exist, the oldest one stands in for the missing ones.
+        window = np.concatenate([np.repeat(window[:1], len(WMA_WEIGHTS) - len(window), axis=0), window])
+        filtered = WMA_WEIGHTS @ window
+        rates = (window[-1] - window[0]) / ((len(WMA_WEIGHTS) - 1) * STEP_S)
+        return filtered, rates
+
+
+def lidar_velocity(rates: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Least-squares body velocity from range rates: rate_i = -(u_i . v). directions: (n, 3) unit vectors."""
+    u = np.asarray(directions, dtype=np.float64)
+    v, *_ = np.linalg.lstsq(u, -np.asarray(rates, dtype=np.float64), rcond=None)
+    return v
+
+
+@dataclass
+class Preprocessor:
+    """Turns each step's samples into one observation vector; holds the filters' state between steps."""
+
+    config: str
+    lidar_directions: np.ndarray | None = None  # (24, 3) boresights, body frame; needed for LiDAR configs
+
+    def __post_init__(self) -> None:
+        self.streams = config_streams(self.config)
+        if "lidar" in self.streams and self.lidar_directions is None:
+            raise ValueError(f"config {self.config!r} uses the LiDAR: give the sensors' directions")
+        self._lidar = LidarFilter(len(self.lidar_directions)) if self.lidar_directions is not None else None
+        self.slices: dict[str, tuple[int, int]] = {}
+
+    def reset(self) -> None:
+        self.__post_init__()
+
+    def __call__(self, window: StepWindow) -> np.ndarray:
+        parts: list[tuple[str, np.ndarray]] = []
+        s = window.samples
+        if "mocap_pose" in s:
+            pose = s["mocap_pose"]
+            yaw = yaw_of(pose[:, 3:])
+            p = to_heading_frame(pose[:, :3], yaw)
+            lo = np.array([LIMITS["position_xy_m"][0]] * 2 + [LIMITS["position_z_m"][0]])
+            hi = np.array([LIMITS["position_xy_m"][1]] * 2 + [LIMITS["position_z_m"][1]])
+            parts.append(("mocap_pose", np.concatenate([normalise(p, lo, hi), rotation_6d(pose[:, 3:])], axis=1)))
+            if "mocap_velocity" in s:
+                v = to_heading_frame(s["mocap_velocity"], yaw)
+                parts.append(("mocap_velocity", normalise(v, *LIMITS["velocity_mps"])))
+        if "lidar" in s:
+            filtered, rates = self._lidar(s["lidar"][-1])
+            parts.append(("lidar", normalise(filtered, *LIMITS["lidar_range_m"])))
+            parts.append(("lidar_rate", normalise(rates, *LIMITS["lidar_rate_mps"])))
+            if self.config == "lidarvel":
+                v = lidar_velocity(rates, self.lidar_directions)
+                parts.append(("lidar_velocity", normalise(v, *LIMITS["velocity_mps"])))
+        if "compass" in s:
+            parts.append(("compass", normalise(s["compass"], *LIMITS["yaw_rad"])))
+        if "imu_attitude" in s:
+            att = s["imu_attitude"].copy()
+            att[:, 2] = (att[:, 2] + 180.0) % 360.0 - 180.0
+            parts.append(("imu_attitude", normalise(att, *LIMITS["attitude_deg"])))
+        if "imu_acc" in s:
+            parts.append(("imu_acc", normalise(s["imu_acc"], *LIMITS["acc_g"])))
+        if "battery" in s:
+            parts.append(("battery", normalise(s["battery"][-1], *LIMITS["battery_v"])))
+        flat = [(name, np.asarray(x, dtype=np.float32).reshape(-1)) for name, x in parts]
+        self.slices, start = {}, 0
+        for name, x in flat:
+            self.slices[name] = (start, start + x.size)
+            start += x.size
+        return np.concatenate([x for _, x in flat])

@@ -1,0 +1,143 @@
+"""Stream assembly and each preprocessing step against hand-computed cases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from learner.preprocess import (
+    BackwardDifference,
+    LidarFilter,
+    Preprocessor,
+    lidar_velocity,
+    normalise,
+    rotation_6d,
+    to_heading_frame,
+    yaw_of,
+)
+from learner.streams import CONFIGS, STREAMS, StreamBuffer, assemble
+
+
+def quat_yaw(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def test_window_takes_the_eight_9ms_samples_of_the_step():
+    buf = StreamBuffer(STREAMS["imu_acc"])
+    for k in range(20):
+        buf.push(k * 0.009, [k, 0, 1])
+    samples, stale = buf.window(0.144)  # window (0.072, 0.144]: samples 9..16
+    assert not stale
+    assert samples[:, 0].tolist() == list(range(9, 17))
+
+
+def test_missing_samples_are_padded_with_the_newest_and_flagged():
+    buf = StreamBuffer(STREAMS["mocap_pose"])
+    for k in (0, 1, 2, 3, 4, 5):  # a dropout: 6, 7, 8 never arrive
+        buf.push(0.072 + k * 0.009 + 0.001, [k, 0, 0, 1, 0, 0, 0])
+    samples, stale = buf.window(0.144)
+    assert stale
+    assert samples[:, 0].tolist() == [0, 1, 2, 3, 4, 5, 5, 5]
+
+
+def test_slow_stream_holds_its_newest_sample_until_it_is_two_periods_old():
+    buf = StreamBuffer(STREAMS["battery"])
+    buf.push(0.1, [16.2])
+    assert buf.window(0.5) == (pytest.approx(np.array([[16.2]])), False)
+    assert buf.window(1.0)[1] is True
+
+
+def test_out_of_order_samples_and_wrong_sizes_are_errors():
+    buf = StreamBuffer(STREAMS["compass"])
+    buf.push(1.0, [0.1])
+    with pytest.raises(ValueError, match="arrived after"):
+        buf.push(0.5, [0.1])
+    with pytest.raises(ValueError, match="expected 1"):
+        buf.push(2.0, [0.1, 0.2])
+
+
+def test_configurations_choose_the_papers_streams():
+    assert "mocap_velocity" in CONFIGS["mocapvel"] and "mocap_velocity" not in CONFIGS["mocap"]
+    assert not any(s.startswith("mocap") for s in CONFIGS["lidarvel"])
+    for streams in CONFIGS.values():
+        assert "battery" in streams and "goal" in streams
+
+
+def test_normalise_maps_limits_to_minus_one_and_one_and_clips():
+    assert normalise([12.8, 14.8, 16.8, 20.0], 12.8, 16.8).tolist() == [-1.0, 0.0, 1.0, 1.0]
+
+
+def test_rotation_6d_of_a_90_degree_yaw_by_hand():
+    # Yaw 90 deg: body x -> cage y, body y -> cage -x.
+    assert rotation_6d(quat_yaw(math.pi / 2)) == pytest.approx([0, 1, 0, -1, 0, 0], abs=1e-12)
+
+
+@given(st.floats(-math.pi, math.pi))
+def test_heading_frame_puts_the_nose_direction_on_x(yaw):
+    nose = np.array([math.cos(yaw), math.sin(yaw), 0.3])
+    assert to_heading_frame(nose, yaw) == pytest.approx([1.0, 0.0, 0.3], abs=1e-12)
+    assert yaw_of(quat_yaw(yaw)) == pytest.approx(yaw, abs=1e-9)
+
+
+def test_backward_difference_by_hand():
+    d = BackwardDifference(dt=0.01, lag=2)
+    assert d([0, 0, 0]).tolist() == [0, 0, 0]
+    assert d([0.01, 0, 0]) == pytest.approx([1.0, 0, 0])
+    assert d([0.03, 0, 0]) == pytest.approx([1.5, 0, 0])  # (0.03 - 0) / (2 * 0.01)
+    assert d([0.04, 0, 0]) == pytest.approx([1.5, 0, 0])  # (0.04 - 0.01) / 0.02
+
+
+def test_lidar_moving_average_and_rate_by_hand():
+    f = LidarFilter(n_sensors=1)
+    for r in (1.0, 1.1, 1.2, 1.3):
+        f([r])
+    filtered, rate = f([1.4])
+    assert filtered == pytest.approx([(1 * 1.0 + 2 * 1.1 + 3 * 1.2 + 4 * 1.3 + 5 * 1.4) / 15])
+    assert rate == pytest.approx([0.4 / (4 * 0.072)])
+
+
+def test_lidar_invalid_reading_holds_the_last_valid_one():
+    f = LidarFilter(n_sensors=2)
+    f([1.0, 2.0])
+    filtered, _ = f([np.nan, 2.0])
+    assert filtered == pytest.approx([1.0, 2.0])
+
+
+def test_lidar_velocity_from_opposite_and_same_facing_sensors():
+    u = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, 1], [0, 0, -1]], float)
+    v = np.array([0.5, -0.2, 0.1])
+    rates = -(u @ v)  # approaching what a sensor looks at shortens its range
+    assert lidar_velocity(rates, u) == pytest.approx(v)
+
+
+def test_preprocessor_mocapvel_layout_and_values():
+    bufs = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
+    yaw = math.pi / 2
+    for k in range(8):
+        t = 0.009 * (k + 1)
+        bufs["mocap_pose"].push(t, [1.0, 0.5, 1.2, *quat_yaw(yaw)])
+        bufs["mocap_velocity"].push(t, [0.0, 1.0, 0.0])
+        bufs["imu_attitude"].push(t, [10.0, -5.0, 270.0])
+        bufs["imu_acc"].push(t, [0.0, 0.0, 1.0])
+    bufs["battery"].push(0.05, [14.8])
+    bufs["goal"].push(0.07, [0, 0, 1, 1, 0, 0, 0])
+    pre = Preprocessor("mocapvel")
+    obs = pre(assemble(bufs, "mocapvel", 0.072))
+    assert pre.slices == {"mocap_pose": (0, 72), "mocap_velocity": (72, 96), "imu_attitude": (96, 120),
+                          "imu_acc": (120, 144), "battery": (144, 145)}  # fmt: skip
+    pose = obs[0:9]
+    # Cage (1.0, 0.5) seen from a drone facing +y: (0.5, -1.0) in its heading frame.
+    assert pose[:3] == pytest.approx([0.5 / 2.2, -1.0 / 2.2, 0.0], abs=1e-6)
+    assert obs[72:75] == pytest.approx([1.0 / 4.0, 0.0, 0.0], abs=1e-6)  # flying forward
+    assert obs[96:99] == pytest.approx([10 / 180, -5 / 180, -90 / 180], abs=1e-6)  # yaw 270 -> -90
+    assert obs[144] == pytest.approx(0.0)
+    assert obs.dtype == np.float32 and np.all(np.abs(obs) <= 1.0)
+
+
+def test_lidar_configs_need_the_sensor_directions():
+    with pytest.raises(ValueError, match="directions"):
+        Preprocessor("lidarvel")
