@@ -1,0 +1,186 @@
+"""OptiTrack-like motion capture of the drone and the goal marker, relayed as MAVLink over UDP.
+
+Capture. Frames at `rate_hz` (120 Hz, the paper's OptiTrack) on the simulation clock: frame k is captured
+at k / rate_hz from the latest state at or after that time. Each rigid body's pose gets white noise:
+position N(0, position_noise_m) per axis, attitude a rotation by a random vector with N(0, angle_noise_rad)
+per axis. Each body can drop out of a frame with probability `dropout_prob` (occluded markers), and a frame
+is sent `latency_s` after its capture (Motive's processing plus the WiFi relay). All noise comes from
+`seed`: the same seed and states give the same bytes.
+
+Frames on the wire (MAVLink 2, common dialect, built by pymavlink):
+- The drone: ATT_POS_MOCAP (#138), as PX4's and ArduPilot's external-vision input expects it: position x, y,
+  z in a local NED frame (north, east, down) in metres, and q = (w, x, y, z) the rotation from the FRD body
+  (forward, right, down) to that NED frame. From the cage frame (ENU: x east, y north, z up; FLU body):
+      north = y_cage, east = x_cage, down = -z_cage;  q_ned = q(ENU->NED) * q_cage * q(FLU->FRD),
+  both fixed rotations being 180 degrees turns: about (1, 1, 0)/sqrt 2 and about body x. Yaw in NED is
+  then 90 deg - cage yaw (0 = facing north), roll is the same and pitch flips sign. This yaw is LiDARVel's
+  "simulated compass". covariance[0] = NaN: unknown, as the message defines.
+- The goal marker: LANDING_TARGET (#149) with its MAVLink 2 pose fields: frame MAV_FRAME_LOCAL_NED, x, y, z
+  and q as above (the marker's own axes taken as FLU), position_valid 1, type LANDING_TARGET_TYPE_VISION_OTHER,
+  target_num 1, distance = the drone-to-marker distance; the camera-angle fields are 0 (no camera).
+time_usec of both is the capture time in microseconds of simulation time.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from harness.sim import SimState
+
+Quaternion = tuple[float, float, float, float]
+Vector = tuple[float, float, float]
+
+_ENU_TO_NED = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)
+_FLU_TO_FRD = (0.0, 1.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    """[mocap]: capture rate, noise, latency, dropouts and the MAVLink identity of the relay."""
+
+    rate_hz: float = 120.0
+    position_noise_m: float = 0.0003
+    angle_noise_rad: float = 0.0017  # 0.1 degree
+    latency_s: float = 0.005
+    dropout_prob: float = 0.0
+    system_id: int = 255
+    component_id: int = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # no mocap id exists; this is the closest
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 1000.0):
+            raise ValueError(f"mocap rate_hz={self.rate_hz!r} must be between 1 and 1000")
+        for name in ("position_noise_m", "angle_noise_rad", "latency_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"mocap {name}={value!r} must be finite and >= 0")
+        if not 0.0 <= self.dropout_prob < 1.0:
+            raise ValueError(f"mocap dropout_prob={self.dropout_prob!r} must be in [0, 1)")
+
+
+def quat_mul(a: Quaternion, b: Quaternion) -> Quaternion:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def cage_to_ned(position_m: Vector, quaternion: Quaternion) -> tuple[Vector, Quaternion]:
+    """Cage-frame (ENU) position and FLU->cage quaternion -> NED position and FRD->NED quaternion."""
+    x, y, z = position_m
+    q = quat_mul(quat_mul(_ENU_TO_NED, quaternion), _FLU_TO_FRD)
+    if q[0] < 0:  # one sign for the same rotation, w >= 0
+        q = (-q[0], -q[1], -q[2], -q[3])
+    return (y, x, -z), q
+
+
+def _rotvec_quat(v: np.ndarray) -> Quaternion:
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-15:
+        return (1.0, 0.0, 0.0, 0.0)
+    s = math.sin(angle / 2) / angle
+    return (math.cos(angle / 2), float(v[0] * s), float(v[1] * s), float(v[2] * s))
+
+
+@dataclass(frozen=True, slots=True)
+class MocapFrame:
+    """One capture: NED poses of the drone and marker (None where the body dropped out)."""
+
+    t_s: float
+    drone: tuple[Vector, Quaternion] | None
+    marker: tuple[Vector, Quaternion] | None
+
+
+class MocapStream:
+    """Samples poses from simulation states and hands each frame's MAVLink bytes to `send` when due."""
+
+    def __init__(self, send: Callable[[bytes], None], config: MocapConfig | None = None) -> None:
+        self.config = config or MocapConfig()
+        self._send = send
+        self._rng = np.random.default_rng(self.config.seed)
+        self._mav = mavlink.MAVLink(None, srcSystem=self.config.system_id, srcComponent=self.config.component_id)
+        self._next_frame = 0
+        self._queue: deque[tuple[float, MocapFrame]] = deque()
+        self._marker: tuple[Vector, Quaternion] = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+        self.frames_sent = 0
+
+    def set_marker(self, position_m: Vector, quaternion: Quaternion = (1.0, 0.0, 0.0, 0.0)) -> None:
+        """The goal marker's pose in the cage frame."""
+        self._marker = (tuple(position_m), tuple(quaternion))
+
+    def update(self, state: SimState) -> list[MocapFrame]:
+        """Capture every frame due by state.t_s from this state, send every frame whose latency has passed.
+
+        Returns the frames sent now (what went on the wire, for logging and tests)."""
+        cfg = self.config
+        while self._next_frame / cfg.rate_hz <= state.t_s:
+            t_capture = self._next_frame / cfg.rate_hz
+            self._next_frame += 1
+            frame = MocapFrame(
+                t_capture,
+                self._capture(state.position_m, state.quaternion),
+                self._capture(*self._marker),
+            )
+            self._queue.append((t_capture + cfg.latency_s, frame))
+        sent = []
+        while self._queue and self._queue[0][0] <= state.t_s:
+            frame = self._queue.popleft()[1]
+            self._send(self.encode(frame))
+            self.frames_sent += 1
+            sent.append(frame)
+        return sent
+
+    def _capture(self, position_m: Vector, quaternion: Quaternion) -> tuple[Vector, Quaternion] | None:
+        cfg = self.config
+        # Draw every number whether or not the body drops out, so a dropout never shifts later noise.
+        dp = self._rng.normal(0.0, cfg.position_noise_m, 3)
+        dq = _rotvec_quat(self._rng.normal(0.0, cfg.angle_noise_rad, 3))
+        dropped = self._rng.random() < cfg.dropout_prob
+        if dropped:
+            return None
+        noisy_q = quat_mul(dq, quaternion)  # a small rotation in the cage frame
+        return cage_to_ned(tuple(np.asarray(position_m) + dp), noisy_q)
+
+    def encode(self, frame: MocapFrame) -> bytes:
+        """The MAVLink 2 packets of one frame, drone first."""
+        t_us = round(frame.t_s * 1e6)
+        out = b""
+        if frame.drone is not None:
+            (n, e, d), q = frame.drone
+            msg = self._mav.att_pos_mocap_encode(t_us, q, n, e, d, [math.nan] + [0.0] * 20)
+            out += msg.pack(self._mav)
+        if frame.marker is not None:
+            (n, e, d), q = frame.marker
+            dist = math.dist(frame.drone[0], (n, e, d)) if frame.drone is not None else 0.0
+            msg = self._mav.landing_target_encode(
+                t_us, 1, mavlink.MAV_FRAME_LOCAL_NED, 0.0, 0.0, dist, 0.0, 0.0, n, e, d, q,
+                mavlink.LANDING_TARGET_TYPE_VISION_OTHER, 1,
+            )  # fmt: skip
+            out += msg.pack(self._mav)
+        return out
+
+
+class UdpSender:
+    """Sends each frame's bytes as one UDP datagram to (host, port)."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self._addr = (host, port)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def __call__(self, data: bytes) -> None:
+        if data:
+            self._sock.sendto(data, self._addr)
+
+    def close(self) -> None:
+        self._sock.close()
