@@ -1,7 +1,7 @@
 """Real-time factor of sim + emulated FC (2 kHz PID, IMU read over the SPI register path), against the bare sim.
 
 Both fly the same hover in one process on one core: the FC armed in angle mode at centre stick with an MSP
-SET_RAW_RC frame every 9 ms through the in-process 115200-baud pipe (the paper's rate), the bare sim at its
+SET_RAW_RC frame every 20 ms through the in-process 115200-baud pipe, the bare sim at its
 trimmed hover command. Prints medians of several repeats, one figure per line.
 """
 
@@ -19,7 +19,7 @@ from learner.msp.commands import MSP_SET_RAW_RC
 
 REPEATS = 5
 STEPS = 4000  # 2 s simulated per repeat
-FRAME_EVERY = 18  # 9 ms at 2 kHz
+FRAME_EVERY = 40  # 20 ms: 3.5 serves one MSP command per 10 ms, so this leaves room for requests
 
 
 def rc_frame(aux1: int) -> bytes:

@@ -12,7 +12,7 @@ from harness.sim import Sim, SimConfig, Start
 from learner.msp import MspFrame, MspParser, MspVersion, encode
 from learner.msp.commands import MSP_SET_RAW_RC
 
-FRAME_EVERY = 18  # one SET_RAW_RC every 9 ms, the paper's link rate
+FRAME_EVERY = 40  # one SET_RAW_RC every 20 ms: Betaflight 3.5 takes one MSP command per 10 ms serial task
 
 
 class Rig:
@@ -42,7 +42,7 @@ class Rig:
             self.board.step()
             data = self.pipe.read()
             if data:
-                self.replies += [f for f in self.parser.feed(data) if f.cmd != MSP_SET_RAW_RC]
+                self.replies += [f for f in self.parser.feed(data) if (f.cmd, f.direction) != (MSP_SET_RAW_RC, ">")]
             if each_step is not None:
                 each_step()
 
