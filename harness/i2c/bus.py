@@ -87,6 +87,7 @@ class I2CBus:
         self.config = config or I2CBusConfig()
         self._devices: list[I2CDevice] = []
         self._t = 0.0
+        self._next_event_s = -math.inf  # the earliest device event; -inf: ask the devices again
         self._wall0 = time.monotonic()
         self._bit_s = 1.0 / self.config.clock_hz
         self.busy_s = 0.0  # wire time used so far
@@ -100,6 +101,11 @@ class I2CBus:
     # -- the harness side ------------------------------------------------------------------------
     def attach(self, device: I2CDevice) -> None:
         self._devices.append(device)
+        self.reschedule()
+
+    def reschedule(self) -> None:
+        """A device's next event may have changed outside a transaction (a GPIO line moved)."""
+        self._next_event_s = -math.inf
 
     @property
     def now_s(self) -> float:
@@ -117,10 +123,14 @@ class I2CBus:
         self.advance_to(self.now_s + dt_s)
 
     def _settle(self) -> None:
+        # Called at every message and every simulation step: skip the devices while none is due.
         t = self._t
+        if t < self._next_event_s:
+            return
         for dev in self._devices:
             if dev.next_event_s <= t:
                 dev.advance(t)
+        self._next_event_s = min((dev.next_event_s for dev in self._devices), default=math.inf)
 
     # -- the wire ------------------------------------------------------------------------------------
     def transfer(self, msgs: Sequence[tuple[int, bool, bytes | int | None]]) -> list[bytes]:
@@ -154,6 +164,9 @@ class I2CBus:
                     data = bytes(payload)
                     for dev in targets:
                         dev.i2c_write(data, t)
+                # What a target was told may bring its next event forward; one put off only costs a
+                # spurious look in _settle, which then asks every device again.
+                self._next_event_s = min(self._next_event_s, *(d.next_event_s for d in targets))
                 t += 9 * len(data) * self._bit_s
         finally:
             t += self._bit_s  # STOP

@@ -23,6 +23,7 @@ class EmulatedLines:
         """Wire `listener(high, t_s)` to `line`; it is told the line's current level at once."""
         self._listeners[line].append(listener)
         listener(self._levels[line], self._bus.now_s)
+        self._bus.reschedule()
 
     def write(self, line: int, high: bool) -> None:
         if not 0 <= line < len(self._levels):
@@ -34,6 +35,7 @@ class EmulatedLines:
         t = self._bus.now_s
         for listener in self._listeners[line]:
             listener(high, t)
+        self._bus.reschedule()
 
     def read(self, line: int) -> bool:
         return self._levels[line]

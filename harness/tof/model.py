@@ -102,11 +102,16 @@ def cone_fan(fov_deg: float) -> np.ndarray:
 def sensor_basis(axis: np.ndarray) -> np.ndarray:
     """Rows (x, y, z) of the sensor frame in the cage frame for a boresight `axis`: x is horizontal
     (perpendicular to the axis and to cage z), or cage x when the axis is vertical."""
-    z = axis / np.linalg.norm(axis)
-    ref = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.999 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(ref, z)
-    x /= np.linalg.norm(x)
-    return np.array([x, np.cross(z, x), z])
+    # Plain floats: this runs once per ranging and numpy's cross on 3-vectors costs more than the cast.
+    n = math.sqrt(float(axis[0]) ** 2 + float(axis[1]) ** 2 + float(axis[2]) ** 2)
+    zx, zy, zz = float(axis[0]) / n, float(axis[1]) / n, float(axis[2]) / n
+    if abs(zz) < 0.999:  # x = (0, 0, 1) x z
+        xx, xy, xz = -zy, zx, 0.0
+    else:  # x = (1, 0, 0) x z
+        xx, xy, xz = 0.0, -zz, zy
+    m = math.sqrt(xx * xx + xy * xy + xz * xz)
+    xx, xy, xz = xx / m, xy / m, xz / m
+    return np.array([[xx, xy, xz], [zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx], [zx, zy, zz]])
 
 
 class Scene:

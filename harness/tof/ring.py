@@ -49,8 +49,9 @@ class TofRing:
         self._mount_dir = np.array([m.direction for m in self.layout.sensors])
         self._rngs = [np.random.default_rng([seed, i]) for i in range(len(self.layout.sensors))]
         self.offsets_mm = [rng.normal(0.0, self.config.offset_sigma_mm) for rng in self._rngs]
-        self._position = np.array([0.0, 0.0, 1.0])
-        self._rotation = np.eye(3)
+        self._position: tuple[float, float, float] = (0.0, 0.0, 1.0)
+        self._quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+        self._rotation: np.ndarray | None = None  # of _quaternion, made when a ranging needs it
         self.sensors: list[VL53L1X] = []
         for i, mount in enumerate(self.layout.sensors):
             dev = VL53L1X(measure=lambda setup, i=i: self._range(i, setup))
@@ -60,8 +61,10 @@ class TofRing:
 
     def set_pose(self, position_m: tuple[float, float, float], quaternion: tuple[float, float, float, float]) -> None:
         """The body pose in the cage frame (quaternion w, x, y, z: FLU body -> cage)."""
-        self._position = np.asarray(position_m, dtype=float)
-        self._rotation = quat_to_matrix(quaternion)
+        # Called every physics step; most steps end no ranging, so the matrix waits until one does.
+        self._position = position_m
+        self._quaternion = quaternion
+        self._rotation = None
 
     def update(self, state: SimState) -> None:
         self.set_pose(state.position_m, state.quaternion)
@@ -69,7 +72,10 @@ class TofRing:
 
     def sensor_pose(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Sensor i's position and boresight in the cage frame, at the current body pose."""
-        return self._position + self._rotation @ self._mount_pos[i], self._rotation @ self._mount_dir[i]
+        if self._rotation is None:
+            self._rotation = quat_to_matrix(self._quaternion)
+        rot = self._rotation
+        return np.asarray(self._position, dtype=float) + rot @ self._mount_pos[i], rot @ self._mount_dir[i]
 
     def rays(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Sensor i's origin and its fan of ray directions in the cage frame."""
