@@ -98,7 +98,8 @@ def test_mixer_table_matches_hand_written_rows() -> None:
 
 
 def test_failsafe_timeline() -> None:
-    rig = Rig()
+    # Stock 3.5's serial task rate (100 Hz), for which this timeline was checked against the source.
+    rig = Rig(fc_config=FcConfig(serial_update_rate_hz=100))
     rig.boot_and_arm()
     rig.set(throttle=1540)
     rig.fly(0.5)

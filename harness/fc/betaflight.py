@@ -60,7 +60,6 @@ DSHOT_MIN_THROTTLE, DSHOT_MAX_THROTTLE, DSHOT_DISARM_COMMAND = 48, 2047, 0
 ARM_DELAY_MS = 500
 ACC_CALIBRATING_CYCLES = 400
 UART_RX_BUFFER_SIZE = 256
-SERIAL_TASK_DIVIDER = 20  # 100 Hz: one MSP command per run, as mspSerialProcess breaks after each command
 BATTERY_TASK_DIVIDER = 40  # 50 Hz
 # QUAD X, props in: {throttle, roll, pitch, yaw} for M1 rear right, M2 front right, M3 rear left, M4 front left.
 # _pid_and_mix writes these rows out by hand; a test checks it against this table.
@@ -127,6 +126,8 @@ class FlightController:
         c = config
         dt = PID_LOOP_US * 1e-6
         self._dt = dt
+        # The serial task: one MSP command per run (mspSerialProcess breaks after each command).
+        self._serial_divider = max(1, round(1e6 / PID_LOOP_US / c.serial_update_rate_hz))
         self.loop = 0  # PID loops since boot
         self.time_us = 0
 
@@ -741,7 +742,7 @@ class FlightController:
             self._attitude_update()
         if self._rx_update_check():
             self._process_rx()
-        if loop % SERIAL_TASK_DIVIDER == 0:
+        if loop % self._serial_divider == 0:
             self._serial_task()
         if loop % BATTERY_TASK_DIVIDER == 0:
             self._battery_task()

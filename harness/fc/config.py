@@ -88,6 +88,10 @@ class FcConfig:
     name: str = ""
     # Serial port.
     baudrate: int = 115200
+    # Paper drone: Betaflight's serial task runs at serial_update_rate_hz (default 100, range 100..2000) and
+    # handles one MSP command per run. The paper's loop sends a command and reads the IMU every 9 ms, about
+    # 330 commands a second, so its FC must have been set faster; 1000 Hz leaves room for polling.
+    serial_update_rate_hz: int = 1000
 
     def __post_init__(self) -> None:
         # TOML gives mode ranges as tables or 4-element arrays; from_dict leaves them as they came.
@@ -110,5 +114,7 @@ class FcConfig:
             raise ValueError(f"fc has at most {MAX_MODE_ACTIVATION_CONDITION_COUNT} mode_ranges")
         if not 9600 <= self.baudrate <= 2_000_000:
             raise ValueError(f"fc baudrate {self.baudrate} must be 9600..2000000")
+        if not 100 <= self.serial_update_rate_hz <= 2000:
+            raise ValueError(f"fc serial_update_rate_hz {self.serial_update_rate_hz} must be 100..2000 (as in 3.5)")
         if len(self.name) > 16:
             raise ValueError("fc name is at most 16 characters (MAX_NAME_LENGTH)")
