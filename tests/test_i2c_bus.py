@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import time
 
 import pytest
 from hypothesis import given
@@ -140,3 +141,10 @@ def test_lines_reject_unknown_line_and_tell_listeners_with_bus_time():
     assert seen == [(False, 0.0), (True, 0.5)]
     with pytest.raises(ValueError):
         lines.write(2, True)
+
+
+def test_a_realtime_bus_clock_never_runs_behind_the_wall_clock():
+    bus = I2CBus(I2CBusConfig(realtime=True))
+    time.sleep(0.02)
+    assert bus.now_s >= 0.02  # a driver that sleeps instead of polling still sees time pass
+    assert I2CBus().now_s == 0.0

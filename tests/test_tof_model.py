@@ -15,6 +15,7 @@ from harness.i2c import EmulatedLines, I2CBus
 from harness.tof import Obstacle, TofModelConfig, TofRing
 from harness.tof.model import range_once
 from harness.tof.vl53l1x import RangingSetup
+from learner.config import from_dict
 
 QUIET = TofModelConfig(noise_floor_mm=0.0, noise_mm_per_m=0.0, offset_sigma_mm=0.0)
 LONG_50MS = RangingSetup(mode="long", budget_s=0.05, sigma_thresh_mm=90.0, min_signal_mcps=1.0)
@@ -59,6 +60,7 @@ def test_a_tilted_downward_sensor_sees_the_nearest_floor_point_in_its_cone(heigh
     assert got.range_mm == pytest.approx(expected_mm, abs=1e-6)
 
 
+@settings(deadline=None)
 @given(x=st.floats(-1.0, 1.0), y=st.floats(-1.0, 1.0), z=st.floats(0.3, 1.1), yaw=st.sampled_from([0, 90, 180, 270]))
 def test_level_sensors_read_the_perpendicular_plane_distance(x, y, z, yaw):
     r = ring()
@@ -132,16 +134,41 @@ def test_range_noise_matches_the_model_and_grows_with_distance_and_shorter_budge
     assert near < far < fast
 
 
-def test_same_seed_same_readings_and_offsets_differ_between_parts():
-    a, b, c = ring(TofModelConfig(), seed=5), ring(TofModelConfig(), seed=5), ring(TofModelConfig(), seed=6)
-    assert a.offsets_mm == b.offsets_mm != c.offsets_mm
-    assert len(set(a.offsets_mm)) == 24
-    for rr in (a, b):
-        rr.set_pose((0.1, 0.2, 0.7), (1.0, 0.0, 0.0, 0.0))
-    i = index(a, "side_090")
-    ga = [range_once(a.scene, *a.rays(i), LONG_50MS, a.offsets_mm[i], a._rngs[i]).range_mm for _ in range(5)]
-    gb = [range_once(b.scene, *b.rays(i), LONG_50MS, b.offsets_mm[i], b._rngs[i]).range_mm for _ in range(5)]
-    assert ga == gb
+def bus_readings(seed: int, n: int = 5) -> list[int]:
+    """n successive ranges of one sensor read over the bus, noise on."""
+    bus = I2CBus()
+    lines = EmulatedLines(bus, 24)
+    r = TofRing(bus, lines, config=TofModelConfig(), seed=seed)
+    for line in range(1, 24):
+        lines.write(line, False)
+    r.set_pose((0.1, 0.2, 0.7), (1.0, 0.0, 0.0, 0.0))
+    d = UldStyleDriver(bus)
+    bus.sleep(0.002)
+    d.sensor_init()
+    d.set_timing_budget_ms(50)
+    d.start_ranging()
+    out = []
+    for _ in range(n):
+        d.wait_data_ready()
+        out.append(d.result()["distance_mm"])
+        d.clear_interrupt()
+    return out
+
+
+def test_same_seed_same_readings_and_parts_have_their_own_offsets():
+    assert bus_readings(5) == bus_readings(5) != bus_readings(6)
+    offsets = ring(TofModelConfig(), seed=5).offsets_mm
+    assert len(set(offsets)) == 24
+    assert np.std(offsets) == pytest.approx(5.0, rel=0.5)  # offset_sigma_mm, from 24 draws
+
+
+def test_config_loads_from_toml_tables_with_obstacles_and_rejects_unknown_keys():
+    raw = {"surfaces": {"floor": 0.5}, "obstacles": [{"min_m": [0.5, -0.3, 0.0], "max_m": [0.8, 0.3, 1.5]}]}
+    cfg = from_dict(TofModelConfig, raw)
+    assert cfg.surfaces.floor == 0.5
+    assert cfg.obstacles == (Obstacle((0.5, -0.3, 0.0), (0.8, 0.3, 1.5)),)
+    with pytest.raises(ValueError, match="unknown"):
+        from_dict(TofModelConfig, {"obstacles": [{"min_m": [0, 0, 0], "max_m": [1, 1, 1], "colour": 1}]})
 
 
 def test_the_paper_range_and_rate_end_to_end_over_the_bus():

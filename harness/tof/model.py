@@ -35,6 +35,7 @@ import numpy as np
 from harness.cage import CageConfig
 from harness.tof import registers as R
 from harness.tof.vl53l1x import Ranging, RangingSetup
+from learner.config import from_dict
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,9 @@ class TofModelConfig:
     obstacles: tuple[Obstacle, ...] = ()
 
     def __post_init__(self) -> None:
+        # From TOML the obstacles arrive as tables; build them here so from_toml gives a usable config.
+        obstacles = tuple(o if isinstance(o, Obstacle) else from_dict(Obstacle, o, "obstacle") for o in self.obstacles)
+        object.__setattr__(self, "obstacles", obstacles)
         if not 1.0 <= self.fov_deg <= 90.0:
             raise ValueError(f"tof fov_deg={self.fov_deg!r} must be between 1 and 90")
         for name in ("noise_floor_mm", "noise_mm_per_m", "offset_sigma_mm", "ambient_mcps"):
