@@ -139,16 +139,19 @@ def test_timed_ranging_repeats_at_the_inter_measurement_period():
     assert counts == [0, 1, 2, 3]  # RESULT__STREAM_COUNT
 
 
-def test_first_ranging_after_start_has_no_wrap_check_then_valid():
+def test_every_ranging_after_a_start_is_rangecomplete_with_the_stream_count_from_0():
+    # Drivers on the full API call the first one "no wrap check" from its stream count 0, host-side.
     _, d = one_sensor()
     d.sensor_init()
-    d.start_ranging()
-    statuses = []
-    for _ in range(3):
-        d.wait_data_ready()
-        statuses.append(d.result()["status"])
-        d.clear_interrupt()
-    assert statuses == [6, 0, 0]
+    for _ in range(2):
+        d.start_ranging()
+        seen = []
+        for _ in range(3):
+            d.wait_data_ready()
+            seen.append((d.rd8(0x0089) & 0x1F, d.rd8(0x008B)))
+            d.clear_interrupt()
+        d.stop_ranging()
+        assert seen == [(9, 0), (9, 1), (9, 2)]
 
 
 def test_an_uncleared_interrupt_holds_the_result_and_stop_stops():
@@ -301,3 +304,49 @@ def test_a_result_burst_read_spans_the_result_registers():
     bus.i2c_rdwr(i2c_msg.write(0x29, [0x00, 0x88]), r)
     data = bytes(r)
     assert int.from_bytes(data[0x96 - 0x88 : 0x98 - 0x88], "big") == d.result()["distance_mm"]
+
+
+def test_a_full_api_style_bring_up_works_without_touching_the_interrupt_polarity():
+    # As drivers derived from ST's full API do it (Pololu's library and its ports): soft reset, boot poll,
+    # timeouts computed from the part's oscillator, timed ranging, data ready as TIO bit0 == 0 (the
+    # power-on active-low polarity), the 17-byte result, and the API's 2011/2048 range gain.
+    bus, d = one_sensor()
+    d.wr8(0x0000, 0x00)
+    bus.sleep(0.0001)
+    d.wr8(0x0000, 0x01)
+    bus.sleep(0.001)
+    while not d.rd8(0x00E5) & 0x01:
+        bus.sleep(0.0002)
+    assert d.rd16(0x010F) == 0xEACC
+    osc, cal = d.rd16(0x0006), d.rd16(0x00DE)
+    phase_us = (50_000 - 4528) / 2
+    for vcsel_reg, index in ((0x0F, 0x005E), (0x0D, 0x0061)):
+        d.wr8(index + 2, vcsel_reg)
+        d.wr16(index, encode_timeout(round(phase_us / macro_period_us(vcsel_reg, osc))))
+    d.wr16(0x001E, d.rd16(0x0022) * 4)  # ALGO__PART_TO_PART_RANGE_OFFSET_MM from MM_CONFIG__OUTER_OFFSET_MM
+    d.wr32(0x006C, 60 * cal)
+    d.wr8(0x0086, 0x01)
+    d.wr8(0x0087, 0x40)
+    for _ in range(2):
+        t0 = bus.now_s
+        while d.rd8(0x0031) & 0x01:
+            assert bus.now_s - t0 < 1.0
+            bus.sleep(0.001)
+        res = d.read(0x0089, 17)
+        d.wr8(0x0086, 0x01)
+    assert res[0] & 0x1F == 9 and res[3] > 0  # valid, and a nonzero SPAD count (0x8C) to divide by
+    range_mm = ((res[13] << 8 | res[14]) * 2011 + 0x0400) // 0x0800
+    assert range_mm == pytest.approx(1425 * 2011 / 2048, abs=2)  # side_000 at the centre: 1.425 m to the foil
+
+
+def test_a_configuration_block_ending_in_mode_start_starts_ranging_and_keeps_the_address():
+    # The full API's init_and_start_range writes everything from 0x0001 to SYSTEM__MODE_START in one burst,
+    # the device address included (with the value it read at init).
+    _bus, d = one_sensor()
+    d.set_i2c_address(0x33 << 1)
+    block = bytearray(d.read(0x0001, 0x0087))
+    block[0x0086 - 0x0001] = 0x01  # SYSTEM__INTERRUPT_CLEAR
+    block[0x0087 - 0x0001] = 0x40  # SYSTEM__MODE_START: timed
+    d.write(0x0001, bytes(block))
+    d.wait_data_ready()
+    assert d.address == 0x33 and d.rd8(0x0001) == 0x33

@@ -192,11 +192,11 @@ def range_once(
     reach = r_mode * np.sqrt(refl * cos / 0.88)
     seen = dist <= reach
     if not seen.any():
-        return Ranging(R.NO_TARGET_RANGE_MM, R.MSRCNOTARGET, 0.0, 0.0, cfg.ambient_mcps, 256.0)
+        return Ranging(R.NO_TARGET_RANGE_MM, R.MSRCNOTARGET, 0.0, 0.0, cfg.ambient_mcps, 255.0)
     j = int(np.argmin(np.where(seen, dist, np.inf)))
     d_m, reach_m = float(dist[j]), float(reach[j])
     signal = min(cfg.signal_at_reach_mcps * (reach_m / max(d_m, 1e-3)) ** 2, 511.0)
-    spads = min(max(600.0 / signal, 8.0), 256.0)
+    spads = min(max(600.0 / signal, 8.0), 255.0)  # 8.8 fixed point: never 0, never 256 (drivers divide by it)
     sigma = math.hypot(
         cfg.noise_floor_mm, cfg.noise_mm_per_m * d_m * (r_mode / reach_m) * math.sqrt(0.05 / optics.budget_s)
     )

@@ -62,7 +62,6 @@ MSRCNOTARGET = 4  # no target: ULD status 2, signal fail
 SIGMATHRESHOLDCHECK = 6  # ULD 1, sigma fail
 MINCLIP = 8  # ULD 3, below the minimum range
 RANGECOMPLETE = 9  # ULD 0, valid
-RANGECOMPLETE_NO_WRAP_CHECK = 19  # ULD 6: valid, but the first range after a start has no wrap-around check
 
 NO_TARGET_RANGE_MM = 8191  # what the part reports in the range register with no target
 

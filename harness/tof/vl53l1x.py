@@ -17,8 +17,10 @@ The part's behaviour, as modelled here:
   every ranging; with bit5 clear, bits 1:0 pick the distance window against SYSTEM__THRESH_LOW/HIGH.
 - TEST_MODE__CTRL nonzero starts a device test (the full API's reference-SPAD characterisation); it ends
   `TEST_S` later with the interrupt raised, the reference SPAD results in place and no error status.
-- RESULT__STREAM_COUNT restarts at 0 with each start (then wraps 255 -> 128); that first ranging reports
-  RANGECOMPLETE_NO_WRAP_CHECK instead of RANGECOMPLETE, having no earlier ranging to check wrap-around with.
+- RESULT__STREAM_COUNT restarts at 0 with each start (then wraps 255 -> 128). The part reports the first
+  ranging after a start as RANGECOMPLETE like any other: "no wrap-around check" (RANGECOMPLETE_NO_WRAP_CHECK,
+  ULD status 6) is what the full API (and Pololu's port of it) derive on the host from stream count 0, so the
+  part never puts 19 in RESULT__RANGE_STATUS; a ULD driver reads status 0 for that ranging.
 """
 
 from __future__ import annotations
@@ -222,14 +224,12 @@ class VL53L1X:
         if setup is None or self._interrupt:
             return  # the host has not cleared the last one: this ranging is lost
         r = self._measure(setup)
-        status = r.raw_status
-        if status == R.RANGECOMPLETE and self._stream_count < 0:
-            status = R.RANGECOMPLETE_NO_WRAP_CHECK
-        self._write_result(r, status)
+        self._write_result(r)
         if self._interrupt_wanted(r):
             self._raise_interrupt()
 
-    def _write_result(self, r: Ranging, status: int) -> None:
+    def _write_result(self, r: Ranging) -> None:
+        status = r.raw_status
         regs = self._regs
         regs[R.RESULT__INTERRUPT_STATUS] = 0x00
         regs[R.RESULT__RANGE_STATUS] = status & 0x1F
@@ -238,7 +238,7 @@ class VL53L1X:
         )
         regs[R.RESULT__STREAM_COUNT] = self._stream_count
         offset_mm = _s13(R.u16(regs, R.ALGO__PART_TO_PART_RANGE_OFFSET_MM)) / 4.0
-        if status in (R.RANGECOMPLETE, R.RANGECOMPLETE_NO_WRAP_CHECK, R.SIGMATHRESHOLDCHECK, R.MINCLIP):
+        if status in (R.RANGECOMPLETE, R.SIGMATHRESHOLDCHECK, R.MINCLIP):
             range_mm = min(max(round(r.range_mm + offset_mm), 0), 0xFFFF)
         else:
             range_mm = round(r.range_mm)
@@ -253,7 +253,7 @@ class VL53L1X:
         cfg = self._regs[R.SYSTEM__INTERRUPT_CONFIG_GPIO]
         if cfg & 0x20:
             return True
-        if r.raw_status not in (R.RANGECOMPLETE, R.RANGECOMPLETE_NO_WRAP_CHECK):
+        if r.raw_status != R.RANGECOMPLETE:
             return bool(cfg & 0x40)  # "interrupt on no target"
         low, high = R.u16(self._regs, R.SYSTEM__THRESH_LOW), R.u16(self._regs, R.SYSTEM__THRESH_HIGH)
         d = r.range_mm
