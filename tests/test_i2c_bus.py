@@ -12,6 +12,7 @@ from smbus2 import i2c_msg
 
 from harness.i2c import EmulatedLines, I2CBus, I2CBusConfig
 from harness.tof import VL53L1X
+from learner.gpio import OutputLines
 
 
 class Recorder:
@@ -141,6 +142,7 @@ def test_lines_reject_unknown_line_and_tell_listeners_with_bus_time():
     assert seen == [(False, 0.0), (True, 0.5)]
     with pytest.raises(ValueError):
         lines.write(2, True)
+    assert isinstance(lines, OutputLines)  # the onboard code's interface, which a real GPIO wrapper also meets
 
 
 def test_a_realtime_bus_clock_never_runs_behind_the_wall_clock():

@@ -193,3 +193,36 @@ def test_the_paper_range_and_rate_end_to_end_over_the_bus():
     got = d.result()
     assert got["status"] == 0
     assert got["distance_mm"] == pytest.approx((3.0 - 0.025 - 0.075) * 1000, abs=1)
+
+
+def test_uld_offset_calibration_cancels_a_parts_offset():
+    # ULD CalibrateOffset: zero the offsets, average 50 rangings at a known target, write (target - mean) * 4
+    # to ALGO__PART_TO_PART_RANGE_OFFSET_MM; the part adds it to every range after.
+    bus = I2CBus()
+    lines = EmulatedLines(bus, 24)
+    cfg = TofModelConfig(noise_floor_mm=0.0, noise_mm_per_m=0.0, offset_sigma_mm=15.0)
+    r = TofRing(bus, lines, config=cfg, seed=5)  # this seed: sensor 0 reads 12 mm short
+    for line in range(1, 24):
+        lines.write(line, False)
+    r.set_pose((0.5, 0.0, 0.8), (1.0, 0.0, 0.0, 0.0))  # side_000: 925 mm to the east foil
+    target_mm = 925
+    assert abs(r.offsets_mm[0]) > 3  # this part reads noticeably off
+    d = UldStyleDriver(bus)
+    bus.sleep(0.002)
+    d.sensor_init()
+    for index in (0x001E, 0x0020, 0x0022):
+        d.wr16(index, 0)
+    d.start_ranging()
+
+    def mean_of(n: int) -> float:
+        values = []
+        for _ in range(n):
+            d.wait_data_ready()
+            values.append(d.result()["distance_mm"])
+            d.clear_interrupt()
+        return sum(values) / n
+
+    before = mean_of(50)
+    assert before == pytest.approx(target_mm + r.offsets_mm[0], abs=1)
+    d.wr16(0x001E, (round(target_mm - before) * 4) & 0xFFFF)
+    assert mean_of(5) == pytest.approx(target_mm, abs=1)

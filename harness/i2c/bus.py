@@ -55,7 +55,11 @@ class I2CBusConfig:
 
 
 class I2CDevice(Protocol):
-    """What the bus needs from a device. `t_s` is the bus clock when the message starts."""
+    """What the bus needs from a device. `t_s` is the bus clock when the message starts.
+
+    The bus asks for `next_event_s` only after a device has had a message or an `advance`; whatever
+    changes a device between those (a GPIO line) must call `I2CBus.reschedule()` after it.
+    """
 
     @property
     def address(self) -> int | None:

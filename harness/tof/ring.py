@@ -4,6 +4,9 @@ looking out from the pose the simulation gives the body.
 The harness calls `update(state)` as the simulation steps: that sets the body pose the optics use and moves
 the bus clock to the state's time, so every ranging that ends by then is measured from that pose. Drivers
 see only the bus and the XSHUT lines.
+
+The bus clock never runs back: if bus work ran ahead of the simulation (a sensor bring-up before the flight
+starts at t = 0), rangings end on the bus clock and use the latest pose until the simulation catches up.
 """
 
 from __future__ import annotations
