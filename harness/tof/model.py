@@ -138,7 +138,7 @@ class Scene:
     def cast(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distance (m), incidence cosine and reflectance of the first hit of each ray from `origin`."""
         s = self.config.surfaces
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # axis-parallel rays: inf
             t_axes = np.where(
                 dirs > 0, (self._hi - origin) / dirs, np.where(dirs < 0, (self._lo - origin) / dirs, np.inf)
             )
@@ -160,7 +160,7 @@ class Scene:
 
 def _slab(origin: np.ndarray, dirs: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Entry distance (inf for a miss) and incidence cosine of rays into an axis-aligned box."""
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # axis-parallel rays: inf
         t1 = (lo - origin) / dirs
         t2 = (hi - origin) / dirs
     parallel = dirs == 0
