@@ -114,9 +114,9 @@ class VL53L1X:
         self.advance(t_s)
         start = self._index
         end = start + n
-        data = (
-            bytes(self._regs[start:end]) if end <= 0x10000 else bytes(self._regs[start:] + self._regs[: end - 0x10000])
-        )
+        data = bytes(self._regs[start:end])
+        if end > 0x10000:  # the index wraps round the 16-bit register space
+            data += bytes(self._regs[: end - 0x10000])
         self._index = end & 0xFFFF
         return data
 
