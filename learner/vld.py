@@ -1,0 +1,282 @@
+"""Switching-linear variational latent dynamics: the paper's section "Variational Latent Dynamics".
+
+Generative model, per 72 ms step (u_t drives z_t -> z_{t+1}; see `learner.data` for which recorded action
+that is):
+    s_t ~ N(g(s_{t-1}, z_{t-1}, u_{t-1}))                      transition over s (Gaussian MLP)
+    alpha_t = sigmoid(W s_t + b)                                mixing weights over m base matrices
+    A_t = sum_i alpha_t^(i) A^(i), B_t and C_t the same way
+    z_t ~ N(z_{t-1} + A_t z_{t-1} + B_t u_{t-1}, C_t)           locally linear transition over z
+    x_t ~ N(decoder(z_t))                                       likelihood p(x_t | z_t), diagonal Gaussian
+    r_t ~ N(reward(sg(z_t), a_t, goal))                         learnt reward, gradient into z stopped
+
+Documented departures from the bare equations (the paper allows them; the reference code does the same):
+  * residual form: the mean is z + A_t z + B_t u rather than A_t z + B_t u, so an untrained model predicts
+    "nothing changes" instead of "everything decays to zero"; base matrices start at randn / (m n_z) and
+    carry an L1 penalty (weight `base_l1` in the loss table).
+  * C^(i) are diagonal variance vectors kept positive by a softplus; every variance is floored at VAR_FLOOR
+    and capped at VAR_CEIL so precisions never divide by zero or overflow.
+  * observations are clipped to +-OBS_CLIP before the networks: they are normalised to [-1, 1], so this
+    only bites on a corrupted reading, and it keeps the filter finite for any finite input.
+
+Inference (the filter): q_meas(z_t | x_t) and q_meas(s_t | x_t) from one MLP are fused with the transition
+prior by the Gaussian product (precision form). The initial state h comes from an encoder over the first
+`init_window` (x, u) pairs, an MLP or, where velocity is not observed, a GRU; z_1, s_1 = t(h).
+
+Objective: the ELBO with analytic KLs and one reparameterised sample, trained by backpropagation through
+time. The KL terms are warmed up linearly from 0 to full weight (a KL warm-up, not free nats).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+VAR_FLOOR = 1e-5
+VAR_CEIL = 1e4
+OBS_CLIP = 10.0
+
+
+@dataclass
+class VLDConfig:
+    z_dim: int = 32
+    s_dim: int = 32
+    bases: int = 32  # m, the number of base matrices A^(i), B^(i), C^(i)
+    hidden: tuple[int, ...] = (128, 128)  # every MLP of the model (1 or 2 ReLU layers in the paper)
+    init_encoder: str = "mlp"  # "mlp" over the first window, or "rnn" (GRU) where velocity is not observed
+    init_window: int = 3  # steps the initial-state encoder reads; onboard, the controller waits for them
+    h_dim: int = 32  # the initial-state latent h
+
+
+@dataclass
+class LossWeights:
+    """Every weight of the model's loss, in one table ([loss] in a TOML config)."""
+
+    reconstruction: float = 1.0
+    kl_z: float = 1.0
+    kl_s: float = 1.0
+    kl_h: float = 1.0
+    reward: float = 1.0
+    base_l1: float = 1e-3  # L1 on the base matrices A^(i), B^(i) (the reference code's value)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Diagonal Gaussians: fusion, KL, likelihood. Pure functions on (mean, var) pairs.
+
+
+def fuse(mean_a: Tensor, var_a: Tensor, mean_b: Tensor, var_b: Tensor) -> tuple[Tensor, Tensor]:
+    """The normalised product of two diagonal Gaussian densities, in precision form (the paper's formulas,
+    rearranged so that a huge variance on one side cannot overflow the numerator)."""
+    prec_a, prec_b = 1.0 / var_a, 1.0 / var_b
+    var = 1.0 / (prec_a + prec_b)
+    mean = var * (mean_a * prec_a + mean_b * prec_b)
+    return mean, var
+
+
+def kl_normal(mean_q: Tensor, var_q: Tensor, mean_p: Tensor, var_p: Tensor) -> Tensor:
+    """KL(N(mean_q, var_q) || N(mean_p, var_p)) per dimension."""
+    return 0.5 * (torch.log(var_p / var_q) + (var_q + (mean_q - mean_p) ** 2) / var_p - 1.0)
+
+
+def gaussian_nll(x: Tensor, mean: Tensor, var: Tensor) -> Tensor:
+    """-log N(x; mean, var) per dimension."""
+    return 0.5 * (math.log(2 * math.pi) + torch.log(var) + (x - mean) ** 2 / var)
+
+
+def bounded_var(raw: Tensor) -> Tensor:
+    return (F.softplus(raw) + VAR_FLOOR).clamp(max=VAR_CEIL)
+
+
+def sample(mean: Tensor, var: Tensor, generator: torch.Generator | None = None) -> Tensor:
+    eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
+    return mean + var.sqrt() * eps
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Networks.
+
+
+def mlp(n_in: int, n_out: int, hidden: tuple[int, ...], act: type[nn.Module] = nn.ReLU) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for width in hidden:
+        layers += [nn.Linear(n_in, width), act()]
+        n_in = width
+    layers.append(nn.Linear(n_in, n_out))
+    return nn.Sequential(*layers)
+
+
+class GaussianMLP(nn.Module):
+    """x -> (mean, var) of a diagonal Gaussian over `n_out` dimensions."""
+
+    def __init__(self, n_in: int, n_out: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.net = mlp(n_in, 2 * n_out, hidden)
+
+    def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        mean, raw = self.net(x).chunk(2, dim=-1)
+        return mean, bounded_var(raw)
+
+
+class Filter(nn.Module):
+    """Everything the drone runs to estimate its state: q_meas, the s and z transitions and the initial-state
+    encoder. The decoder and the reward head live in `VLD`, which the drone never loads."""
+
+    def __init__(self, cfg: VLDConfig, obs_dim: int, act_dim: int):
+        super().__init__()
+        self.cfg, self.obs_dim, self.act_dim = cfg, obs_dim, act_dim
+        nz, ns, m = cfg.z_dim, cfg.s_dim, cfg.bases
+        self.meas = GaussianMLP(obs_dim, nz + ns, cfg.hidden)  # q_meas(z_t | x_t) and q_meas(s_t | x_t)
+        self.s_trans = GaussianMLP(ns + nz + act_dim, ns, cfg.hidden)  # g(s_{t-1}, z_{t-1}, u_{t-1})
+        self.alpha = nn.Linear(ns, m)  # alpha_t = sigmoid(W s_t + b)
+        self.A = nn.Parameter(torch.randn(m, nz, nz) / (m * nz))
+        self.B = nn.Parameter(torch.randn(m, nz, act_dim) / (m * nz))
+        # Small initial transition noise, so the prior starts confident and the KL has something to say.
+        c0 = torch.rand(m, nz) / (10 * m) + 1e-4
+        self.C = nn.Parameter(c0 + torch.log(-torch.expm1(-c0)))  # inverse softplus
+        win_in = obs_dim + act_dim
+        if cfg.init_encoder == "rnn":
+            self.init_rnn = nn.GRU(win_in, cfg.hidden[-1], batch_first=True)
+            self.init_head = GaussianMLP(cfg.hidden[-1], cfg.h_dim, ())
+        elif cfg.init_encoder == "mlp":
+            self.init_head = GaussianMLP(cfg.init_window * win_in, cfg.h_dim, cfg.hidden)
+        else:
+            raise ValueError(f"init_encoder {cfg.init_encoder!r}: expected 'mlp' or 'rnn'")
+        self.init_t = mlp(cfg.h_dim, nz + ns, cfg.hidden)  # z_1, s_1 = t(h)
+
+    def measure(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """q_meas for z and s: (mean_z, var_z, mean_s, var_s)."""
+        mean, var = self.meas(x.clamp(-OBS_CLIP, OBS_CLIP))
+        nz = self.cfg.z_dim
+        return mean[..., :nz], var[..., :nz], mean[..., nz:], var[..., nz:]
+
+    def s_prior(self, z: Tensor, s: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        return self.s_trans(torch.cat([s, z, u], dim=-1))
+
+    def z_prior(self, z: Tensor, s_next: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        alpha = torch.sigmoid(self.alpha(s_next))
+        # sum_i alpha_i (A_i z) rather than (sum_i alpha_i A_i) z: the same, without a (B, n, n) temporary.
+        az = torch.einsum("bm,bmi->bi", alpha, torch.einsum("mij,bj->bmi", self.A, z))
+        bu = torch.einsum("bm,bmi->bi", alpha, torch.einsum("mij,bj->bmi", self.B, u))
+        var = (alpha @ F.softplus(self.C) + VAR_FLOOR).clamp(max=VAR_CEIL)
+        return z + az + bu, var
+
+    def initial(self, x: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """q(h | first window): (mean_h, var_h) from x, u of shape (B, init_window, .)."""
+        w = torch.cat([x.clamp(-OBS_CLIP, OBS_CLIP), u], dim=-1)
+        if self.cfg.init_encoder == "rnn":
+            _, last = self.init_rnn(w)
+            return self.init_head(last[-1])
+        return self.init_head(w.flatten(1))
+
+    def start(self, h: Tensor) -> tuple[Tensor, Tensor]:
+        zs = self.init_t(h)
+        return zs[..., : self.cfg.z_dim], zs[..., self.cfg.z_dim :]
+
+    def prior_step(
+        self, z: Tensor, s: Tensor, u: Tensor, generator: torch.Generator | None = None, mean_only: bool = False
+    ) -> tuple[Tensor, Tensor]:
+        """One open-loop step of the generative transition: (z_t, s_t, u_t) -> (z_{t+1}, s_{t+1})."""
+        s_mean, s_var = self.s_prior(z, s, u)
+        s_next = s_mean if mean_only else sample(s_mean, s_var, generator)
+        z_mean, z_var = self.z_prior(z, s_next, u)
+        return (z_mean if mean_only else sample(z_mean, z_var, generator)), s_next
+
+    def filter_step(
+        self, z: Tensor, s: Tensor, u: Tensor, meas: tuple[Tensor, Tensor, Tensor, Tensor], mean_only: bool = False
+    ) -> dict[str, Tensor]:
+        """Fuse the transition prior from (z_{t-1}, s_{t-1}, u_{t-1}) with q_meas of x_t."""
+        mz, vz, ms, vs = meas
+        s_prior = self.s_prior(z, s, u)
+        s_post = fuse(*s_prior, ms, vs)
+        s_next = s_post[0] if mean_only else sample(*s_post)
+        z_prior = self.z_prior(z, s_next, u)
+        z_post = fuse(*z_prior, mz, vz)
+        z_next = z_post[0] if mean_only else sample(*z_post)
+        return {"z": z_next, "s": s_next, "z_post": z_post, "z_prior": z_prior, "s_post": s_post, "s_prior": s_prior}
+
+    def run(self, x: Tensor, u: Tensor, mean_only: bool = False) -> dict[str, Tensor]:
+        """Filter whole windows: x (B, T, D), u (B, T, U) with u[:, t] driving t -> t+1. Returns time-stacked
+        samples z, s (B, T, .), the posterior/prior parameters for t >= 1 (B, T-1, .) and q(h). Controls are
+        clipped to their normalised range [-1, 1]."""
+        u = u.clamp(-1.0, 1.0)
+        h_mean, h_var = self.initial(x[:, : self.cfg.init_window], u[:, : self.cfg.init_window])
+        z, s = self.start(h_mean if mean_only else sample(h_mean, h_var))
+        meas = self.measure(x)
+        zs, ss, steps = [z], [s], []
+        for t in range(1, x.shape[1]):
+            step = self.filter_step(z, s, u[:, t - 1], tuple(m[:, t] for m in meas), mean_only)
+            z, s = step["z"], step["s"]
+            zs.append(z)
+            ss.append(s)
+            steps.append(step)
+        out = {"z": torch.stack(zs, 1), "s": torch.stack(ss, 1), "h": (h_mean, h_var)}
+        for key in ("z_post", "z_prior", "s_post", "s_prior"):
+            out[key] = tuple(torch.stack([st[key][i] for st in steps], 1) for i in range(2))
+        return out
+
+
+class VLD(nn.Module):
+    """The full latent dynamics model for training: the filter plus p(x | z) and p(r | z, a, goal)."""
+
+    def __init__(self, cfg: VLDConfig, obs_dim: int, act_dim: int, goal_dim: int):
+        super().__init__()
+        self.cfg = cfg
+        self.filter = Filter(cfg, obs_dim, act_dim)
+        self.decoder = GaussianMLP(cfg.z_dim, obs_dim, cfg.hidden)
+        self.reward = GaussianMLP(cfg.z_dim + act_dim + goal_dim, 1, cfg.hidden)
+
+    def reward_mean(self, z: Tensor, a: Tensor, goal: Tensor) -> Tensor:
+        return self.reward(torch.cat([z, a, goal], dim=-1))[0].squeeze(-1)
+
+
+def model_loss(
+    model: VLD, batch: dict[str, Tensor], weights: LossWeights, kl_scale: float
+) -> tuple[Tensor, dict[str, Tensor]]:
+    """The negative ELBO per step (reconstruction + warmed-up KLs), the reward NLL on detached latents and
+    the L1 on the base matrices. batch: x (B,T,D), u (B,T,U) model-aligned, a (B,T,U) the action flown
+    after each step, goal (B,T,G) features, r (B,T) rewards. Returns (loss, metrics)."""
+    x, u = batch["x"], batch["u"]
+    steps = x.shape[1]
+    out = model.filter.run(x, u)
+    per_window = {
+        "reconstruction": gaussian_nll(x, *model.decoder(out["z"])).sum((1, 2)),
+        "kl_z": kl_normal(*out["z_post"], *out["z_prior"]).sum((1, 2)),
+        "kl_s": kl_normal(*out["s_post"], *out["s_prior"]).sum((1, 2)),
+        "kl_h": kl_normal(*out["h"], torch.zeros_like(out["h"][0]), torch.ones_like(out["h"][1])).sum(-1),
+    }
+    r_mean, r_var = model.reward(torch.cat([out["z"].detach(), batch["a"], batch["goal"]], dim=-1))
+    per_window["reward"] = gaussian_nll(batch["r"], r_mean.squeeze(-1), r_var.squeeze(-1)).sum(1)
+    terms = {k: v.mean() / steps for k, v in per_window.items()}
+    terms["base_l1"] = model.filter.A.abs().sum() + model.filter.B.abs().sum()
+    loss = (
+        weights.reconstruction * terms["reconstruction"]
+        + kl_scale * (weights.kl_z * terms["kl_z"] + weights.kl_s * terms["kl_s"] + weights.kl_h * terms["kl_h"])
+        + weights.reward * terms["reward"]
+        + weights.base_l1 * terms["base_l1"]
+    )
+    metrics = {k: v.detach() for k, v in terms.items()}
+    metrics["elbo"] = -(terms["reconstruction"] + terms["kl_z"] + terms["kl_s"] + terms["kl_h"]).detach()
+    metrics["reward_mse"] = ((r_mean.squeeze(-1) - batch["r"]) ** 2).mean().detach()
+    return loss, metrics
+
+
+@torch.no_grad()
+def prediction_errors(model: VLD, x: Tensor, u: Tensor, horizons: tuple[int, ...] = (1, 10)) -> dict[str, float]:
+    """Mean squared error (normalised units) of k-step open-loop predictions of the decoded mean, started from
+    the filtered mean at every step of the windows and driven by the recorded controls."""
+    out = model.filter.run(x, u, mean_only=True)
+    errors = {}
+    for k in horizons:
+        n = x.shape[1] - k
+        if n <= model.cfg.init_window:
+            continue
+        z = out["z"][:, :n].flatten(0, 1)
+        s = out["s"][:, :n].flatten(0, 1)
+        for i in range(k):
+            z, s = model.filter.prior_step(z, s, u[:, i : i + n].flatten(0, 1), mean_only=True)
+        pred = model.decoder(z)[0]
+        errors[f"pred_{k}step_mse"] = float(((pred - x[:, k:].flatten(0, 1)) ** 2).mean())
+    return errors
