@@ -1,0 +1,173 @@
+"""The controller slot of the onboard 72 ms loop, and the learnt controller that fills it.
+
+Timing at a step boundary t (the paper's control-loop timing figure, in the recorder's indexing): the loop has
+just assembled obs[t] from the window (t-1, t]; actions[t-1] has been flown, actions[t] is being flown now and
+was chosen one interval ago. Both are "committed". The controller returns actions[t+1], which the loop flies
+in (t+1, t+2]. Which of the committed actions the model treats as driving z_t -> z_{t+1} is the training
+config's `action_delay` (see learner.data), stored in the checkpoint.
+
+The learnt controller loads only what the drone needs (the paper's appendix "Onboard Computational Cost"):
+the filter (q_meas, the z and s transitions, the initial-state encoder) and the policy; no decoder, reward or
+value network. Its first state comes from the encoder over the first `init_window` steps, followed by
+filter steps over that window; until the window is full it returns zeros (level attitude, throttle 0, which
+Betaflight's angle mode roughly holds in a hover). It runs on the CPU with state means, and with the policy's
+mean action unless `sample` is set (then seeded, so a run is reproducible).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from learner.config import from_dict
+from learner.data import ACT_DIM, GOAL_DIM, DataConfig, goal_features, obs_columns
+from learner.episode import CHANNELS, SUB_ACTIONS
+from learner.mbac import AgentConfig, Policy
+from learner.vld import Filter, VLDConfig
+
+CHECKPOINT_KIND = "flyhil-controller-v1"
+
+
+class Controller(Protocol):
+    """What the onboard loop calls once per 72 ms step."""
+
+    def reset(self, goal: np.ndarray) -> None:
+        """Start of an episode; goal (7,) = (x, y, z, qw, qx, qy, qz), cage frame."""
+
+    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """obs_step (D,): obs[t] as recorded; committed (2, 8, 4): (actions[t-1], actions[t]); goal (7,).
+        Returns actions[t+1], (8, 4) in [-1, 1], channels (roll, pitch, yaw, throttle)."""
+        ...
+
+
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    """torch.save to a temporary file beside `path`, then rename: a crash never leaves half a checkpoint."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(obj, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_controller(
+    path: str | Path,
+    filt: Filter,
+    policy: Policy,
+    data: DataConfig,
+    obs_slices: dict[str, tuple[int, int]],
+    step: int,
+) -> None:
+    atomic_torch_save(
+        {
+            "kind": CHECKPOINT_KIND,
+            "step": step,
+            "vld": dataclasses.asdict(filt.cfg),
+            "agent": dataclasses.asdict(policy.cfg),
+            "data": dataclasses.asdict(data),
+            "obs_dim": filt.obs_dim,
+            "obs_slices": {k: list(v) for k, v in obs_slices.items()},
+            "filter": filt.state_dict(),
+            "policy": policy.state_dict(),
+        },
+        Path(path),
+    )
+
+
+class LearntController:
+    """Filter plus policy, one step per call (the `Controller` protocol)."""
+
+    def __init__(
+        self,
+        filt: Filter,
+        policy: Policy,
+        data: DataConfig,
+        obs_slices: dict[str, tuple[int, int]],
+        sample: bool = False,
+        seed: int = 0,
+    ):
+        self.filter, self.policy = filt.eval(), policy.eval()
+        self.data, self.sample, self.seed = data, sample, seed
+        self.obs_slices = obs_slices
+        self.columns = obs_columns(obs_slices, data.streams)
+        self.obs_width = max(stop for _, stop in obs_slices.values())
+        self.reset(np.array([0, 0, 1, 1, 0, 0, 0], np.float32))
+
+    def reset(self, goal: np.ndarray) -> None:
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.window_obs: list[np.ndarray] = []
+        self.window_acts: list[np.ndarray] = []  # actions[-1], actions[0], ...: window_acts[k] = actions[k-1]
+        self.z: torch.Tensor | None = None
+        self.s: torch.Tensor | None = None
+        self.older: np.ndarray | None = None  # committed[0] of the previous call: actions[t-2]
+
+    @torch.no_grad()
+    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        obs_step, committed, goal = np.asarray(obs_step), np.asarray(committed), np.asarray(goal)
+        if committed.shape != (2, SUB_ACTIONS, len(CHANNELS)) or goal.shape != (7,):
+            raise ValueError(f"committed {committed.shape} must be (2, 8, 4) and goal {goal.shape} (7,)")
+        if obs_step.shape != (self.obs_width,):
+            raise ValueError(f"obs_step has shape {obs_step.shape}, expected ({self.obs_width},) as recorded")
+        committed = np.clip(np.nan_to_num(committed), -1.0, 1.0).astype(np.float32)
+        x = torch.from_numpy(np.nan_to_num(obs_step[self.columns]).astype(np.float32))[None]
+        delay = self.data.action_delay
+        if self.z is None:
+            if not self.window_acts:
+                self.window_acts.append(committed[0].reshape(ACT_DIM))
+            self.window_acts.append(committed[1].reshape(ACT_DIM))
+            self.window_obs.append(x[0])
+            self.older = committed[0]
+            if len(self.window_obs) < self.filter.cfg.init_window:
+                return np.zeros((SUB_ACTIONS, len(CHANNELS)), np.float32)
+            self._initialise()
+        else:
+            u = committed[0] if delay == 0 else self.older
+            step = self.filter.filter_step(
+                self.z, self.s, torch.from_numpy(u.reshape(1, ACT_DIM)), self.filter.measure(x), mean_only=True
+            )
+            self.z, self.s = step["z"], step["s"]
+            self.older = committed[0]
+        g = torch.from_numpy(goal_features(goal.astype(np.float32), self.data.goal_scale))[None]
+        out = self.policy(
+            torch.cat([self.z, self.s], -1),
+            torch.from_numpy(committed)[None],
+            g,
+            generator=self.generator,
+            deterministic=not self.sample,
+        )
+        return out[0].clamp(-1.0, 1.0).numpy()
+
+    def _initialise(self) -> None:
+        """Initial state from the window, then filter steps through it (the paper's onboard start)."""
+        delay, w = self.data.action_delay, self.filter.cfg.init_window
+        x = torch.stack(self.window_obs)[None]  # (1, W, D)
+        u = torch.from_numpy(np.stack(self.window_acts[1 - delay : 1 - delay + w]))[None]  # u_k = actions[k-delay]
+        out = self.filter.run(x, u, mean_only=True)
+        self.z, self.s = out["z"][:, -1], out["s"][:, -1]
+        self.window_obs, self.window_acts = [], []
+
+
+def load_controller(path: str | Path, sample: bool = False, seed: int = 0) -> LearntController:
+    """The onboard controller from a checkpoint written by `flyhil train` (controller.pt)."""
+    ckpt = torch.load(Path(path), map_location="cpu", weights_only=True)
+    if ckpt.get("kind") != CHECKPOINT_KIND:
+        raise ValueError(f"{path}: not a controller checkpoint (kind {ckpt.get('kind')!r}, need {CHECKPOINT_KIND})")
+    vld_cfg = from_dict(VLDConfig, ckpt["vld"])
+    agent_cfg = from_dict(AgentConfig, ckpt["agent"])
+    data_cfg = from_dict(DataConfig, ckpt["data"])
+    obs_slices = {k: tuple(v) for k, v in ckpt["obs_slices"].items()}
+    filt = Filter(vld_cfg, ckpt["obs_dim"], ACT_DIM)
+    filt.load_state_dict(ckpt["filter"])
+    policy = Policy(vld_cfg.z_dim + vld_cfg.s_dim, GOAL_DIM, agent_cfg)
+    policy.load_state_dict(ckpt["policy"])
+    return LearntController(filt, policy, data_cfg, obs_slices, sample, seed)

@@ -1,0 +1,143 @@
+"""Model-based actor-critic: the paper's section "Learning a Controller" and Algorithm "Model-based Actor-Critic".
+
+Rollouts of H steps are imagined in the latent model from random filtered states of real windows (detached,
+so the agent never shapes the filter). The state the agent sees is (z_t, s_t): the paper subsumes both into
+"z". The policy also sees the two committed actions, because the loop flies each action one interval after
+it is chosen (the augmented MDP of the paper's "Environment" section); it outputs the next interval's 8
+sub-actions, tanh-squashed and scaled, then smoothed by a moving average over the last `smoothing`
+sub-actions (the paper's 54 ms average), so what the policy returns is exactly what the drone flies.
+
+  policy objective  J = sum_{i<H} gamma^i r(z_{t+i}, a_{t+i}, goal) + gamma^H V(z_{t+H}, goal)
+  value target      y = the same sum with the target network V', regressed by V(z_t, goal)
+
+The actor's gradient flows through the model and the critic, but only the policy's parameters receive it
+(torch.autograd.grad over the policy's parameters alone); the critic learns from detached rollouts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from learner.episode import CHANNELS, SUB_ACTIONS
+from learner.vld import VLD, Filter, mlp
+
+
+@dataclass
+class AgentConfig:
+    hidden: tuple[int, ...] = (128, 128)  # policy (tanh) and value (ReLU) MLPs
+    horizon: int = 10  # H, imagined steps (the paper: 3 to 10)
+    gamma: float = 0.95
+    batch: int = 128  # imagined rollouts per update; one batch serves the policy and the value (both 128)
+    policy_lr: float = 1e-4
+    value_lr: float = 3e-4
+    target_rate: float = 1e-3  # alpha_phi' of the target value network
+    action_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # roll, pitch, yaw, throttle limits
+    smoothing: int = 6  # moving average over this many 9 ms sub-actions; 1 turns it off
+    min_std: float = 1e-3
+
+
+class Policy(nn.Module):
+    """pi(a_{t+1} | z_t, s_t, a_{t-1}, a_t, goal): a diagonal Gaussian, reparameterised, tanh-squashed."""
+
+    def __init__(self, state_dim: int, goal_dim: int, cfg: AgentConfig):
+        super().__init__()
+        self.cfg = cfg
+        n_act = SUB_ACTIONS * len(CHANNELS)
+        self.net = mlp(state_dim + 2 * n_act + goal_dim, 2 * n_act, cfg.hidden, act=nn.Tanh)
+        self.register_buffer("scale", torch.tensor(cfg.action_scale, dtype=torch.float32))
+
+    def forward(
+        self,
+        state: Tensor,
+        committed: Tensor,
+        goal: Tensor,
+        generator: torch.Generator | None = None,
+        deterministic: bool = False,
+    ) -> Tensor:
+        """state (B, S), committed (B, 2, 8, 4), goal (B, G) -> the next interval's sub-actions (B, 8, 4)."""
+        mean_, raw_std = self.net(torch.cat([state, committed.flatten(1), goal], -1)).chunk(2, -1)
+        pre = mean_
+        if not deterministic:
+            std = F.softplus(raw_std) + self.cfg.min_std
+            pre = mean_ + std * torch.randn(mean_.shape, generator=generator, dtype=mean_.dtype)
+        new = torch.tanh(pre).view(-1, SUB_ACTIONS, len(CHANNELS)) * self.scale
+        w = self.cfg.smoothing
+        if w <= 1:
+            return new
+        flown = committed[:, 1, SUB_ACTIONS - (w - 1) :]  # the last sub-actions before the new interval
+        return torch.cat([flown, new], 1).unfold(1, w, 1).mean(-1)
+
+
+class Value(nn.Module):
+    def __init__(self, state_dim: int, goal_dim: int, cfg: AgentConfig):
+        super().__init__()
+        self.net = mlp(state_dim + goal_dim, 1, cfg.hidden)
+
+    def forward(self, state: Tensor, goal: Tensor) -> Tensor:
+        return self.net(torch.cat([state, goal], -1)).squeeze(-1)
+
+
+def imagine(
+    model: VLD, policy: Policy, z: Tensor, s: Tensor, committed: Tensor, goal: Tensor, horizon: int, action_delay: int
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Roll the policy out in the model for `horizon` steps from (z, s) with committed (a_{t-1}, a_t).
+    Returns rewards (H, B) and the final state's z and s."""
+    rewards = []
+    flt: Filter = model.filter
+    for _ in range(horizon):
+        a_next = policy(torch.cat([z, s], -1), committed, goal)
+        rewards.append(model.reward_mean(z, committed[:, 1].flatten(1), goal))
+        u = committed[:, 1 - action_delay].flatten(1)  # the control that drives z_t -> z_{t+1}
+        z, s = flt.prior_step(z, s, u)
+        committed = torch.stack([committed[:, 1], a_next], 1)
+    return torch.stack(rewards), z, s
+
+
+def discounted(rewards: Tensor, final_value: Tensor, gamma: float) -> Tensor:
+    """sum_i gamma^i r_i + gamma^H V: rewards (H, B), final_value (B,)."""
+    h = rewards.shape[0]
+    powers = gamma ** torch.arange(h, dtype=rewards.dtype, device=rewards.device)
+    return (powers[:, None] * rewards).sum(0) + gamma**h * final_value
+
+
+def agent_losses(
+    model: VLD,
+    policy: Policy,
+    value: Value,
+    target: Value,
+    start: dict[str, Tensor],
+    cfg: AgentConfig,
+    action_delay: int,
+) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
+    """(actor loss, critic loss, metrics) from one imagined batch. start: detached z, s (B, .), committed
+    (B, 2, 8, 4) and goal (B, G). The actor loss depends on the model and the critic; the caller must take its
+    gradient with respect to the policy's parameters only."""
+    rewards, z_end, s_end = imagine(
+        model, policy, start["z"], start["s"], start["committed"], start["goal"], cfg.horizon, action_delay
+    )
+    ret = discounted(rewards, value(torch.cat([z_end, s_end], -1), start["goal"]), cfg.gamma)
+    actor_loss = -ret.mean()
+    with torch.no_grad():
+        y = discounted(rewards, target(torch.cat([z_end, s_end], -1), start["goal"]), cfg.gamma)
+    v = value(torch.cat([start["z"], start["s"]], -1), start["goal"])
+    critic_loss = 0.5 * ((v - y) ** 2).mean()
+    metrics = {"imagined_return": ret.detach().mean(), "imagined_reward": rewards.detach().mean()}
+    return actor_loss, critic_loss, metrics
+
+
+def actor_gradients(actor_loss: Tensor, policy: Policy) -> None:
+    """Set .grad of the policy's parameters, and of nothing else, from the actor loss."""
+    params = list(policy.parameters())
+    for p, g in zip(params, torch.autograd.grad(actor_loss, params), strict=True):
+        p.grad = g
+
+
+@torch.no_grad()
+def polyak(target: nn.Module, source: nn.Module, rate: float) -> None:
+    """phi' <- rate phi + (1 - rate) phi'."""
+    for t, s in zip(target.parameters(), source.parameters(), strict=True):
+        t.lerp_(s, rate)

@@ -1,0 +1,258 @@
+"""Training: the latent dynamics model and the model-based actor-critic, interleaved (Algorithm "Model-based
+Actor-Critic", the optimisation part). Read top to bottom: the config, the presets, then `train`.
+
+Per iteration: one model update on a batch of windows (ELBO + reward), then, after `agent_start` model-only
+iterations, one imagined batch from random filtered states of that batch, an actor update and a critic
+update with a Polyak-averaged target. Each has its own Adam optimiser and update rate.
+
+Outputs in the run folder: checkpoint.pt (everything, to resume), controller.pt (the onboard parts only),
+train_log.jsonl (one line of metrics per evaluation) and model_predictions.png beside it. Checkpoints are
+written atomically; a non-finite loss term or gradient stops the run naming the term, before any parameter
+is touched, and the last good checkpoint stays as it was.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from learner.config import from_dict
+from learner.controller import atomic_torch_save, save_controller
+from learner.data import ACT_DIM, GOAL_DIM, DataConfig, Windows, estimate_action_delay, split_episodes
+from learner.episode import CHANNELS, SUB_ACTIONS, load_folder
+from learner.figures import column_index, plot_predictions
+from learner.mbac import AgentConfig, Policy, Value, actor_gradients, agent_losses, polyak
+from learner.vld import VLD, LossWeights, VLDConfig, model_loss, prediction_errors
+
+
+@dataclass
+class TrainConfig:
+    seed: int = 0
+    device: str = "cpu"  # "cuda" only when asked for; an error if there is none
+    iterations: int = 100_000
+    model_batch: int = 64
+    model_lr: float = 3e-4
+    grad_clip: float = 1.0  # gradient-norm clip for the model, the actor and the critic
+    kl_warmup: int = 1000  # iterations over which the KL weight rises linearly from 0 to 1
+    agent_start: int = 2000  # model-only iterations before the actor and critic train
+    model_every: int = 1  # update rates, in iterations
+    actor_every: int = 1
+    critic_every: int = 1
+    eval_every: int = 500  # held-out metrics, the log line and the figure
+    checkpoint_every: int = 1000
+    figure_columns: tuple[str, ...] = ("mocap_pose[0]", "mocap_pose[2]", "mocap_velocity[0]", "mocap_velocity[2]")
+    data: DataConfig = field(default_factory=DataConfig)
+    vld: VLDConfig = field(default_factory=VLDConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    loss: LossWeights = field(default_factory=LossWeights)
+
+
+# The paper's drone configurations. Stream names follow the flight recorder (learner.episode obs_slices).
+PRESETS: dict[str, dict[str, Any]] = {
+    "mocapvel": {},
+    # Without velocity the initial state must be inferred from a longer history: a GRU, as in the paper.
+    "mocap": {
+        "data": {"streams": ["mocap_pose", "battery"]},
+        "vld": {"init_encoder": "rnn", "init_window": 8},
+        "figure_columns": ["mocap_pose[0]", "mocap_pose[1]", "mocap_pose[2]"],
+    },
+    "lidarvel": {
+        "data": {"streams": ["lidar", "lidar_velocity", "imu", "compass", "battery"]},
+        "vld": {"init_encoder": "rnn", "init_window": 8},
+        "figure_columns": ["lidar_velocity[0]", "lidar_velocity[2]", "compass[0]"],
+    },
+    # Small and fast, for tests and smoke runs on synthetic data.
+    "tiny": {
+        "iterations": 60,
+        "kl_warmup": 20,
+        "agent_start": 20,
+        "eval_every": 20,
+        "checkpoint_every": 20,
+        "data": {"window": 20},
+        "vld": {"z_dim": 6, "s_dim": 4, "bases": 4, "hidden": [32], "h_dim": 4},
+        "agent": {"hidden": [32], "horizon": 3, "batch": 16},
+        "model_batch": 8,
+    },
+}
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_config(name_or_path: str, overrides: dict[str, Any] | None = None) -> TrainConfig:
+    """A preset by name, or a TOML file whose optional `preset = "..."` key names the preset it changes."""
+    if name_or_path in PRESETS:
+        raw = {"preset": name_or_path}
+    elif Path(name_or_path).is_file():
+        with open(name_or_path, "rb") as fh:
+            raw = tomllib.load(fh)
+    else:
+        raise ValueError(f"--config {name_or_path!r}: neither a preset {sorted(PRESETS)} nor a TOML file")
+    preset = raw.pop("preset", "mocapvel")
+    if preset not in PRESETS:
+        raise ValueError(f"{name_or_path}: unknown preset {preset!r}; known: {sorted(PRESETS)}")
+    base = _merge(dataclasses.asdict(TrainConfig()), PRESETS[preset])
+    return from_dict(TrainConfig, _nested(_merge(_merge(base, raw), overrides or {})), name_or_path)
+
+
+def _nested(raw: dict[str, Any]) -> dict[str, Any]:
+    """asdict() output back into from_dict's input: lists for tuples are fine, nested dicts stay dicts."""
+    return json.loads(json.dumps(raw))
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss term or gradient became NaN or infinite; the message names it."""
+
+
+def check_finite(terms: dict[str, torch.Tensor], iteration: int, last_good: str) -> None:
+    for name, value in terms.items():
+        value = float(value.detach())
+        if not math.isfinite(value):
+            raise TrainingDiverged(
+                f"iteration {iteration}: loss term {name!r} is {value}; stopped before updating, "
+                f"last good checkpoint kept: {last_good}"
+            )
+
+
+def clipped_step(opt: torch.optim.Optimizer, params: list[torch.Tensor], clip: float, name: str, it: int, good: str):
+    norm = torch.nn.utils.clip_grad_norm_(params, clip)
+    check_finite({f"gradient of {name}": norm}, it, good)
+    opt.step()
+
+
+def train(cfg: TrainConfig, data_dir: str | Path, out_dir: str | Path, progress: bool = True) -> dict[str, float]:
+    """Train from the episodes in data_dir into out_dir (resuming what is there). Returns the last metrics."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.device != "cpu" and not torch.cuda.is_available():
+        raise ValueError(f"device {cfg.device!r} asked for, but torch sees no CUDA device")
+    device = torch.device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+
+    # Data: whole episodes held out; the alignment of controls checked against the configured delay.
+    episodes = load_folder(data_dir, cfg.data.streams)
+    train_eps, val_eps = split_episodes(episodes, cfg.data.val_fraction, cfg.seed)
+    residuals = estimate_action_delay(train_eps, cfg.data.streams)
+    best_delay = min(residuals, key=residuals.get)
+    alignment = {"configured_delay": cfg.data.action_delay, "best_delay": best_delay, "residuals": residuals}
+    if best_delay != cfg.data.action_delay:
+        tqdm.write(
+            f"warning: the data fits action_delay {best_delay} best, the config says {cfg.data.action_delay} "
+            f"(relative residual by delay: {residuals}): check the recorder's alignment"
+        )
+    windows, val = Windows(train_eps, cfg.data), Windows(val_eps, cfg.data).all_windows()
+    val = {k: torch.from_numpy(v).to(device) for k, v in val.items()}
+    obs_slices, obs_dim = episodes[0].obs_slices, windows.x[0].shape[1]
+    figure_columns = {c: column_index(c, cfg.data.streams, obs_slices) for c in cfg.figure_columns}
+
+    # Model, agent, optimisers: three Adams, so the actor's loss can never move the model or the critic.
+    model = VLD(cfg.vld, obs_dim, ACT_DIM, GOAL_DIM).to(device)
+    state_dim = cfg.vld.z_dim + cfg.vld.s_dim
+    policy = Policy(state_dim, GOAL_DIM, cfg.agent).to(device)
+    value = Value(state_dim, GOAL_DIM, cfg.agent).to(device)
+    target = copy.deepcopy(value).requires_grad_(False)
+    opt_model = torch.optim.Adam(model.parameters(), cfg.model_lr)
+    opt_policy = torch.optim.Adam(policy.parameters(), cfg.agent.policy_lr)
+    opt_value = torch.optim.Adam(value.parameters(), cfg.agent.value_lr)
+    parts = {"model": model, "policy": policy, "value": value, "target": target}
+    optimisers = {"opt_model": opt_model, "opt_policy": opt_policy, "opt_value": opt_value}
+
+    # Resume.
+    # A run may be resumed with more iterations or on another device; anything else makes it another run.
+    same_run = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("iterations", "device")}
+    ckpt_path, config_text = out_dir / "checkpoint.pt", json.dumps(same_run, sort_keys=True)
+    start, last_good = 0, "none yet"
+    if ckpt_path.exists():
+        ckpt = torch.load(ckpt_path, map_location=device, weights_only=True)
+        if ckpt["config"] != config_text:
+            raise ValueError(f"{out_dir} holds a run with another config; choose a new --out")
+        for name, obj in (parts | optimisers).items():
+            obj.load_state_dict(ckpt[name])
+        torch.set_rng_state(ckpt["torch_rng"])
+        rng.bit_generator.state = ckpt["numpy_rng"]
+        start, last_good = ckpt["iteration"], f"{ckpt_path} (iteration {ckpt['iteration']})"
+
+    def save(iteration: int) -> str:
+        atomic_torch_save(
+            {"config": config_text, "iteration": iteration, "torch_rng": torch.get_rng_state(),
+             "numpy_rng": rng.bit_generator.state} | {k: v.state_dict() for k, v in (parts | optimisers).items()},
+            ckpt_path,
+        )  # fmt: skip
+        save_controller(out_dir / "controller.pt", model.filter, policy, cfg.data, obs_slices, iteration)
+        return f"{ckpt_path} (iteration {iteration})"
+
+    log_path = out_dir / "train_log.jsonl"
+    if start == 0:
+        log_path.write_text(
+            json.dumps({"iteration": 0, "alignment": alignment, "config": dataclasses.asdict(cfg)}) + "\n"
+        )
+    metrics: dict[str, float] = {}
+    bar = tqdm(range(start, cfg.iterations), desc="train", unit="it", disable=not progress, initial=start,
+               total=cfg.iterations)  # fmt: skip
+    for it in bar:
+        batch = {k: torch.from_numpy(v).to(device) for k, v in windows.sample(cfg.model_batch, rng).items()}
+        step_metrics: dict[str, torch.Tensor] = {}
+
+        if it % cfg.model_every == 0:
+            loss, m = model_loss(model, batch, cfg.loss, kl_scale=min(1.0, (it + 1) / cfg.kl_warmup))
+            check_finite(m | {"model loss": loss}, it, last_good)
+            opt_model.zero_grad(set_to_none=True)
+            loss.backward()
+            clipped_step(opt_model, list(model.parameters()), cfg.grad_clip, "the model loss", it, last_good)
+            step_metrics |= m
+
+        if it >= cfg.agent_start and (it % cfg.actor_every == 0 or it % cfg.critic_every == 0):
+            start_states = imagination_starts(model, batch, cfg.agent.batch, rng)
+            actor_loss, critic_loss, m = agent_losses(
+                model, policy, value, target, start_states, cfg.agent, cfg.data.action_delay
+            )
+            check_finite(m | {"actor loss": actor_loss, "value loss": critic_loss}, it, last_good)
+            if it % cfg.actor_every == 0:
+                actor_gradients(actor_loss, policy)  # the model and critic get no gradient from the actor
+                clipped_step(opt_policy, list(policy.parameters()), cfg.grad_clip, "the actor loss", it, last_good)
+            if it % cfg.critic_every == 0:
+                opt_value.zero_grad(set_to_none=True)
+                critic_loss.backward()
+                clipped_step(opt_value, list(value.parameters()), cfg.grad_clip, "the value loss", it, last_good)
+                polyak(target, value, cfg.agent.target_rate)
+            step_metrics |= m | {"value_loss": critic_loss.detach()}
+
+        if (it + 1) % cfg.eval_every == 0 or it + 1 == cfg.iterations:
+            metrics = {k: float(v) for k, v in step_metrics.items()} | prediction_errors(model, val["x"], val["u"])
+            with log_path.open("a") as fh:
+                fh.write(json.dumps({"iteration": it + 1, **metrics}) + "\n")
+            plot_predictions(
+                model, val["x"][0].cpu(), val["u"][0].cpu(), figure_columns, out_dir / "model_predictions.png"
+            )
+            shown = ("elbo", "kl_z", "reward", "pred_1step_mse", "pred_10step_mse", "imagined_return")
+            bar.set_postfix({k: f"{metrics[k]:.3g}" for k in shown if k in metrics})
+        if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
+            last_good = save(it + 1)
+    bar.close()
+    return metrics
+
+
+@torch.no_grad()
+def imagination_starts(model: VLD, batch: dict[str, torch.Tensor], n: int, rng: np.random.Generator):
+    """n random filtered states of the batch's windows, detached, with their committed actions and goals."""
+    out = model.filter.run(batch["x"], batch["u"])
+    b, t = out["z"].shape[:2]
+    idx = torch.from_numpy(rng.integers(0, b * t, n)).to(out["z"].device)
+    pick = lambda v: v.flatten(0, 1)[idx]  # noqa: E731
+    committed = torch.stack([pick(batch["prev"]), pick(batch["a"])], 1).view(n, 2, SUB_ACTIONS, len(CHANNELS))
+    return {"z": pick(out["z"]), "s": pick(out["s"]), "committed": committed, "goal": pick(batch["goal"])}

@@ -1,0 +1,117 @@
+"""Model-based actor-critic: gradients through the model reach only the policy, the policy's action range and
+smoothing, the n-step target, the target network, and the alignment check of recorded controls."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from learner.data import ACT_DIM, DataConfig, estimate_action_delay
+from learner.mbac import AgentConfig, Policy, Value, actor_gradients, agent_losses, discounted, imagine, polyak
+from learner.synthetic import flights
+from learner.vld import VLD, VLDConfig
+
+VLD_CFG = VLDConfig(z_dim=5, s_dim=3, bases=3, hidden=(16,), h_dim=4)
+AGENT_CFG = AgentConfig(hidden=(16,), horizon=4, batch=6)
+GOAL_DIM = 5
+
+
+def parts(seed: int = 0, **agent):
+    torch.manual_seed(seed)
+    cfg = AgentConfig(**{**AGENT_CFG.__dict__, **agent})
+    model = VLD(VLD_CFG, obs_dim=3, act_dim=ACT_DIM, goal_dim=GOAL_DIM)
+    state = VLD_CFG.z_dim + VLD_CFG.s_dim
+    policy, value = Policy(state, GOAL_DIM, cfg), Value(state, GOAL_DIM, cfg)
+    start = {
+        "z": torch.randn(cfg.batch, VLD_CFG.z_dim),
+        "s": torch.randn(cfg.batch, VLD_CFG.s_dim),
+        "committed": torch.rand(cfg.batch, 2, 8, 4) * 2 - 1,
+        "goal": torch.randn(cfg.batch, GOAL_DIM),
+    }
+    return model, policy, value, copy.deepcopy(value), start, cfg
+
+
+def snapshot(module: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_imagined_states_depend_on_the_policy_only_through_the_model(delay):
+    model, policy, _, _, start, _ = parts()
+    _, z_end, s_end = imagine(model, policy, start["z"], start["s"], start["committed"], start["goal"], 4, delay)
+    grads = torch.autograd.grad((z_end.sum() + s_end.sum()), list(policy.parameters()), allow_unused=True)
+    assert any(g is not None and g.abs().sum() > 0 for g in grads)
+
+
+def test_the_actor_step_moves_the_policy_and_leaves_model_and_critic_unchanged():
+    model, policy, value, target, start, cfg = parts()
+    before = {name: snapshot(m) for name, m in (("model", model), ("value", value), ("target", target))}
+    policy_before = snapshot(policy)
+    actor_loss, _, metrics = agent_losses(model, policy, value, target, start, cfg, action_delay=0)
+    actor_gradients(actor_loss, policy)
+    torch.optim.Adam(policy.parameters(), 1e-2).step()
+    assert all(p.grad is None for m in (model, value, target) for p in m.parameters())
+    for name, m in (("model", model), ("value", value), ("target", target)):
+        for a, b in zip(before[name], m.parameters(), strict=True):
+            assert torch.equal(a, b), name
+    assert any(not torch.equal(a, b) for a, b in zip(policy_before, policy.parameters(), strict=True))
+    assert torch.isfinite(metrics["imagined_return"])
+
+
+def test_the_critic_loss_trains_only_the_value_network():
+    model, policy, value, target, start, cfg = parts()
+    _, critic_loss, _ = agent_losses(model, policy, value, target, start, cfg, action_delay=1)
+    critic_loss.backward()
+    assert all(p.grad is None for m in (model, policy, target) for p in m.parameters())
+    assert any(p.grad.abs().sum() > 0 for p in value.parameters())
+
+
+def test_discounted_return_is_the_n_step_sum_with_the_bootstrapped_value():
+    rewards = torch.tensor([[1.0, 0.0], [2.0, 1.0], [3.0, 0.0]])
+    final = torch.tensor([10.0, -1.0])
+    g = 0.5
+    expected = torch.tensor([1 + g * 2 + g**2 * 3 + g**3 * 10, g * 1 + g**3 * -1])
+    torch.testing.assert_close(discounted(rewards, final, g), expected)
+
+
+def test_the_target_network_follows_at_the_target_rate():
+    _, _, value, target, _, _ = parts()
+    with torch.no_grad():
+        for p in target.parameters():
+            p.zero_()
+    polyak(target, value, 1e-3)
+    for t, v in zip(target.parameters(), value.parameters(), strict=True):
+        torch.testing.assert_close(t, 1e-3 * v)
+
+
+@pytest.mark.parametrize("smoothing", [1, 6])
+def test_policy_actions_stay_in_range_and_are_the_smoothed_flown_values(smoothing):
+    _, policy, *_, start, cfg = parts(action_scale=(1.0, 0.5, 0.0, 1.0), smoothing=smoothing)
+    with torch.no_grad():
+        for p in policy.parameters():
+            p.mul_(1e3)  # saturate the tanh
+        a = policy(torch.randn(cfg.batch, 8) * 1e3, start["committed"], start["goal"])
+        raw = policy(torch.randn(cfg.batch, 8), start["committed"], start["goal"], deterministic=True)
+    assert a.shape == (cfg.batch, 8, 4)
+    assert (a[..., 0].abs() <= 1).all() and (a[..., 1].abs() <= 0.5 + 1e-6).all()
+    if smoothing == 1:
+        assert (a[..., 2] == 0).all()  # the yaw channel is scaled to zero
+    else:
+        # The first new sub-action averages the last 5 flown ones with one fresh value.
+        history = start["committed"][:, 1, 3:].sum(1)
+        fresh = raw[:, 0] * smoothing - history
+        assert (fresh.abs() <= torch.tensor([1.0, 0.5, 0.0, 1.0]) + 1e-4).all()
+
+
+@pytest.mark.parametrize("shift, detected", [(0, 0), (1, -1), (-1, 1)])
+def test_a_control_shifted_by_one_step_is_detected(shift, detected):
+    """Synthetic flights obey the recorder's contract (actions[t] moves obs[t+1]); logging the actions one step
+    late (shift 1) or early (shift -1) moves the best-fitting delay one step away from 0."""
+    eps = flights(3, steps=300, seed=4)
+    for ep in eps:
+        ep.actions = np.roll(ep.actions, shift, axis=0)
+    residuals = estimate_action_delay(eps, DataConfig().streams)
+    assert min(residuals, key=residuals.get) == detected
