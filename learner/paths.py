@@ -1,4 +1,7 @@
-"""Where the data folders (airframes/, scenarios/) are, from a checkout or from an installed copy."""
+"""Where the data folders (airframes/, scenarios/) are, from a checkout or from an installed copy.
+
+Shared by both sides: the drone reads its sensor layout from airframes/ too.
+"""
 
 from __future__ import annotations
 

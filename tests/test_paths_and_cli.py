@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from harness import paths
+from learner import paths
 from harness.cli import main
 
 

@@ -8,6 +8,8 @@ camera-control pin and a VTX.
 
 from __future__ import annotations
 
+from learner.msp.commands import ARMING_DISABLE_FLAG_NAMES, arming_disable_flag_names  # noqa: F401 (re-exported)
+
 # (name, permanent id) in boxId_e order, active ones only.
 ACTIVE_BOXES: tuple[tuple[str, int], ...] = (
     ("ARM", 0),
@@ -56,10 +58,3 @@ ARMING_DISABLED_PARALYZE = 1 << 17
 ARMING_DISABLED_GPS = 1 << 18
 ARMING_DISABLED_ARM_SWITCH = 1 << 19
 ARMING_DISABLE_FLAGS_COUNT = 20
-ARMING_DISABLE_FLAG_NAMES = ("NOGYRO", "FAILSAFE", "RXLOSS", "BADRX", "BOXFAILSAFE", "RUNAWAY", "THROTTLE", "ANGLE",
-                             "BOOTGRACE", "NOPREARM", "LOAD", "CALIB", "CLI", "CMS", "OSD", "BST", "MSP", "PARALYZE",
-                             "GPS", "ARMSWITCH")  # fmt: skip
-
-
-def arming_disable_flag_names(flags: int) -> list[str]:
-    return [name for i, name in enumerate(ARMING_DISABLE_FLAG_NAMES) if flags & (1 << i)]

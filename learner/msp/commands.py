@@ -26,3 +26,13 @@ MSP_STATUS_EX = 150
 MSP_UID = 160
 MSP_SET_RAW_RC = 200
 MSP_ACC_TRIM = 240
+
+# Betaflight 3.5's arming-disable flags (fc/runtime_config.h), bit by bit; 4.x inserted CRASH at bit 6, so
+# names from 4.x clients are wrong here from bit 6 up.
+ARMING_DISABLE_FLAG_NAMES = ("NOGYRO", "FAILSAFE", "RXLOSS", "BADRX", "BOXFAILSAFE", "RUNAWAY", "THROTTLE", "ANGLE",
+                             "BOOTGRACE", "NOPREARM", "LOAD", "CALIB", "CLI", "CMS", "OSD", "BST", "MSP", "PARALYZE",
+                             "GPS", "ARMSWITCH")  # fmt: skip
+
+
+def arming_disable_flag_names(flags: int) -> list[str]:
+    return [name for i, name in enumerate(ARMING_DISABLE_FLAG_NAMES) if flags & (1 << i)]
