@@ -1,0 +1,139 @@
+"""Training: bad data named by episode, a NaN loss stopping the run with the last good checkpoint kept, resume
+equal to an uninterrupted run, goal relabelling, configs, and the `flyhil train` command's outputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import learner.train as train_mod
+from learner.controller import load_controller
+from learner.data import DataConfig, Windows, goal_yaw
+from learner.episode import EpisodeError, save_episode
+from learner.reward import reward
+from learner.synthetic import flight, flights
+from learner.train import TrainingDiverged, load_config, train
+
+
+@pytest.fixture
+def data(tmp_path):
+    folder = tmp_path / "data"
+    for ep in flights(3, steps=120):
+        save_episode(ep, folder)
+    return folder
+
+
+def tiny(**over):
+    return load_config("tiny", {"iterations": 30, "checkpoint_every": 10, "eval_every": 10, **over})
+
+
+def corrupt(folder, name, **arrays):
+    """Rewrite one saved episode's arrays behind the recorder's back (save_episode refuses bad data)."""
+    path = folder / f"{name}.npz"
+    with np.load(path) as z:
+        content = {k: z[k] for k in z.files}
+    content.update(arrays)
+    np.savez_compressed(path, **content)
+
+
+def test_bad_data_is_rejected_with_the_episodes_name(data, tmp_path):
+    obs = np.load(data / "synthetic001.npz")["obs"].copy()
+    obs[17, 2] = np.nan
+    corrupt(data, "synthetic001", obs=obs)
+    with pytest.raises(EpisodeError, match=r"^synthetic001: obs is not finite at step 17"):
+        train(tiny(), data, tmp_path / "run", progress=False)
+    t_s = np.load(data / "synthetic001.npz")["t_s"].copy()
+    t_s[50:] += 1.0
+    corrupt(data, "synthetic001", obs=np.nan_to_num(obs), t_s=t_s)
+    with pytest.raises(EpisodeError, match=r"^synthetic001: time gap between steps 49 and 50"):
+        train(tiny(), data, tmp_path / "run", progress=False)
+
+
+def test_a_stream_missing_for_the_config_is_named(data, tmp_path):
+    cfg = tiny(data={"streams": ["mocap_pose", "lidar"]})
+    with pytest.raises(EpisodeError, match=r"^synthetic000: stream\(s\) \['lidar'\] missing"):
+        train(cfg, data, tmp_path / "run", progress=False)
+
+
+def test_a_nan_loss_stops_training_naming_the_term_and_keeps_the_last_good_checkpoint(data, tmp_path, monkeypatch):
+    real, calls = train_mod.model_loss, []
+
+    def poisoned(*args, **kwargs):
+        loss, metrics = real(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 25:
+            metrics["kl_s"] = metrics["kl_s"] * float("nan")
+            loss = loss + metrics["kl_s"]
+        return loss, metrics
+
+    monkeypatch.setattr(train_mod, "model_loss", poisoned)
+    run = tmp_path / "run"
+    with pytest.raises(TrainingDiverged, match=r"iteration 24: loss term 'kl_s' is nan.*iteration 20\)"):
+        train(tiny(), data, run, progress=False)
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert ckpt["iteration"] == 20
+    assert all(torch.isfinite(v).all() for v in ckpt["model"].values())
+    assert load_controller(run / "controller.pt") is not None
+    assert not list(run.glob(".*.tmp"))
+
+
+def test_resuming_gives_the_same_parameters_as_an_uninterrupted_run(data, tmp_path):
+    train(tiny(), data, tmp_path / "straight", progress=False)
+    train(tiny(iterations=20), data, tmp_path / "resumed", progress=False)
+    train(tiny(), data, tmp_path / "resumed", progress=False)
+    a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
+    for part in ("model", "policy", "value", "target"):
+        for key in a[part]:
+            torch.testing.assert_close(a[part][key], b[part][key], rtol=0, atol=0, msg=f"{part}.{key}")
+    with pytest.raises(ValueError, match="another config"):
+        train(tiny(seed=5), data, tmp_path / "resumed", progress=False)
+
+
+def test_relabelled_goals_come_with_the_reward_recomputed_from_the_truth():
+    ep = flight("r", steps=80, seed=1)
+    cfg = DataConfig(window=20, relabel_prob=1.0)
+    batch = Windows([ep], cfg).sample(16, np.random.default_rng(0))
+    for w in range(16):
+        goal_pos = batch["goal"][w, :, :3] * cfg.goal_scale
+        assert np.ptp(goal_pos, axis=0).max() == 0  # one goal per window
+        start = int(np.argmin(np.abs(ep.obs[:, :11] - batch["x"][w, 0]).sum(1)))
+        sl = slice(start, start + 20)
+        expected = reward(ep.position[sl], goal_pos, ep.yaw[sl], goal_yaw(ep.goal[sl]), ep.velocity[sl],
+                          ep.actions[sl], ep.yaw_enabled)  # fmt: skip
+        np.testing.assert_allclose(batch["r"][w], expected, rtol=1e-5, atol=1e-5)
+        assert not np.allclose(batch["r"][w], ep.reward[sl])
+        # The control that drives each step and the committed pair, as the module docstring says.
+        np.testing.assert_array_equal(batch["a"][w], ep.actions[sl].reshape(20, 32))
+        np.testing.assert_array_equal(batch["prev"][w], ep.actions[start - 1 : start + 19].reshape(20, 32))
+        np.testing.assert_array_equal(batch["u"][w], batch["a"][w])
+
+
+def test_configs_are_typed_and_a_typo_is_an_error(tmp_path):
+    (tmp_path / "c.toml").write_text('preset = "mocap"\nseed = 3\n[agent]\nhorizon = 5\n')
+    cfg = load_config(str(tmp_path / "c.toml"))
+    assert cfg.seed == 3 and cfg.agent.horizon == 5 and cfg.vld.init_encoder == "rnn"
+    assert cfg.agent.gamma == 0.95 and cfg.model_batch == 64 and cfg.agent.batch == 128  # the paper's table
+    (tmp_path / "bad.toml").write_text("[agent]\nhorizn = 5\n")
+    with pytest.raises(ValueError, match=r"unknown key.*horizn"):
+        load_config(str(tmp_path / "bad.toml"))
+    with pytest.raises(ValueError, match="neither a preset"):
+        load_config("nonsense")
+
+
+def test_flyhil_train_writes_checkpoints_log_and_figure(data, tmp_path, capsys):
+    from harness.cli import main
+
+    out = tmp_path / "run"
+    assert main(["train", "--data", str(data), "--config", "tiny", "--out", str(out), "--iterations", "25"]) == 0
+    printed = capsys.readouterr().out
+    for name in ("elbo", "kl_z", "kl_s", "reward", "pred_1step_mse", "pred_10step_mse", "value_loss"):
+        assert name in printed
+    lines = [json.loads(line) for line in (out / "train_log.jsonl").read_text().splitlines()]
+    assert lines[0]["alignment"]["best_delay"] == 0 and lines[-1]["iteration"] == 25
+    assert "imagined_return" in lines[-1]
+    assert (out / "model_predictions.png").stat().st_size > 10_000
+    assert (out / "checkpoint.pt").is_file() and (out / "controller.pt").is_file()
