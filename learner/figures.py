@@ -45,16 +45,19 @@ def plot_predictions(
     """x (T, D), u (T, U) of one held-out window; the last second is predicted open loop."""
     steps, horizon = x.shape[0], min(ONE_SECOND, x.shape[0] - model.cfg.init_window - 1)
     cut = steps - horizon
-    torch.manual_seed(seed)
     xb, ub = x[None].expand(samples, -1, -1), u[None].expand(samples, -1, -1)
-    out = model.filter.run(xb[:, :cut], ub[:, :cut])
-    z, s = out["z"][:, -1], out["s"][:, -1]
-    preds = []
-    for t in range(cut - 1, steps - 1):
-        z, s = model.filter.prior_step(z, s, ub[:, t])
-        preds.append(model.decoder(z)[0])
-    pred = torch.stack(preds, 1).numpy()  # (samples, horizon, D)
-    filtered = model.decoder(out["z"])[0].mean(0).numpy()
+    # Its own random stream, so drawing a figure never shifts the training run's samples.
+    with torch.random.fork_rng(devices=[] if x.device.type == "cpu" else [x.device]):
+        torch.manual_seed(seed)
+        out = model.filter.run(xb[:, :cut], ub[:, :cut])
+        z, s = out["z"][:, -1], out["s"][:, -1]
+        preds = []
+        for t in range(cut - 1, steps - 1):
+            z, s = model.filter.prior_step(z, s, ub[:, t])
+            preds.append(model.decoder(z)[0])
+    pred = torch.stack(preds, 1).cpu().numpy()  # (samples, horizon, D)
+    filtered = model.decoder(out["z"])[0].mean(0).cpu().numpy()
+    x = x.cpu()
     time = np.arange(steps) * STEP_S
     fig, axes = plt.subplots(len(columns), 1, figsize=(7, 1.8 * len(columns)), sharex=True, squeeze=False)
     for ax, (label, c) in zip(axes[:, 0], columns.items(), strict=True):

@@ -7,8 +7,10 @@ it is chosen (the augmented MDP of the paper's "Environment" section); it output
 sub-actions, tanh-squashed and scaled, then smoothed by a moving average over the last `smoothing`
 sub-actions (the paper's 54 ms average), so what the policy returns is exactly what the drone flies.
 
-  policy objective  J = sum_{i<H} gamma^i r(z_{t+i}, a_{t+i}, goal) + gamma^H V(z_{t+H}, goal)
-  value target      y = the same sum with the target network V', regressed by V(z_t, goal)
+  policy objective  J = sum_{i<H} gamma^i r(z_{t+i}, a_{t+i}, goal) + gamma^H V(z_{t+H}, c_{t+H}, goal)
+  value target      y = the same sum with the target network V', regressed by V(z_t, c_t, goal)
+
+with c_t the committed actions (a_{t-1}, a_t): the value sees them for the same reason the policy does.
 
 The actor's gradient flows through the model and the critic, but only the policy's parameters receive it
 (torch.autograd.grad over the policy's parameters alone); the critic learns from detached rollouts.
@@ -63,7 +65,7 @@ class Policy(nn.Module):
         pre = mean_
         if not deterministic:
             std = F.softplus(raw_std) + self.cfg.min_std
-            pre = mean_ + std * torch.randn(mean_.shape, generator=generator, dtype=mean_.dtype)
+            pre = mean_ + std * torch.randn(mean_.shape, generator=generator, dtype=mean_.dtype, device=mean_.device)
         new = torch.tanh(pre).view(-1, SUB_ACTIONS, len(CHANNELS)) * self.scale
         w = self.cfg.smoothing
         if w <= 1:
@@ -73,19 +75,23 @@ class Policy(nn.Module):
 
 
 class Value(nn.Module):
+    """V(z, goal) of the paper, where z stands for the agent's whole state: (z_t, s_t) and, in the augmented
+    MDP, the committed actions. Without them the value of the last H steps' choices would be invisible: an
+    action chosen at the end of a rollout has not yet reached z when the rollout stops."""
+
     def __init__(self, state_dim: int, goal_dim: int, cfg: AgentConfig):
         super().__init__()
-        self.net = mlp(state_dim + goal_dim, 1, cfg.hidden)
+        self.net = mlp(state_dim + 2 * SUB_ACTIONS * len(CHANNELS) + goal_dim, 1, cfg.hidden)
 
-    def forward(self, state: Tensor, goal: Tensor) -> Tensor:
-        return self.net(torch.cat([state, goal], -1)).squeeze(-1)
+    def forward(self, state: Tensor, committed: Tensor, goal: Tensor) -> Tensor:
+        return self.net(torch.cat([state, committed.flatten(1), goal], -1)).squeeze(-1)
 
 
 def imagine(
     model: VLD, policy: Policy, z: Tensor, s: Tensor, committed: Tensor, goal: Tensor, horizon: int, action_delay: int
-) -> tuple[Tensor, Tensor, Tensor]:
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Roll the policy out in the model for `horizon` steps from (z, s) with committed (a_{t-1}, a_t).
-    Returns rewards (H, B) and the final state's z and s."""
+    Returns rewards (H, B) and the final state: z, s and the committed actions."""
     rewards = []
     flt: Filter = model.filter
     for _ in range(horizon):
@@ -94,7 +100,7 @@ def imagine(
         u = committed[:, 1 - action_delay].flatten(1)  # the control that drives z_t -> z_{t+1}
         z, s = flt.prior_step(z, s, u)
         committed = torch.stack([committed[:, 1], a_next], 1)
-    return torch.stack(rewards), z, s
+    return torch.stack(rewards), z, s, committed
 
 
 def discounted(rewards: Tensor, final_value: Tensor, gamma: float) -> Tensor:
@@ -116,14 +122,16 @@ def agent_losses(
     """(actor loss, critic loss, metrics) from one imagined batch. start: detached z, s (B, .), committed
     (B, 2, 8, 4) and goal (B, G). The actor loss depends on the model and the critic; the caller must take its
     gradient with respect to the policy's parameters only."""
-    rewards, z_end, s_end = imagine(
-        model, policy, start["z"], start["s"], start["committed"], start["goal"], cfg.horizon, action_delay
+    goal = start["goal"]
+    rewards, z_end, s_end, committed_end = imagine(
+        model, policy, start["z"], start["s"], start["committed"], goal, cfg.horizon, action_delay
     )
-    ret = discounted(rewards, value(torch.cat([z_end, s_end], -1), start["goal"]), cfg.gamma)
+    end = torch.cat([z_end, s_end], -1)
+    ret = discounted(rewards, value(end, committed_end, goal), cfg.gamma)
     actor_loss = -ret.mean()
     with torch.no_grad():
-        y = discounted(rewards, target(torch.cat([z_end, s_end], -1), start["goal"]), cfg.gamma)
-    v = value(torch.cat([start["z"], start["s"]], -1), start["goal"])
+        y = discounted(rewards, target(end, committed_end, goal), cfg.gamma)
+    v = value(torch.cat([start["z"], start["s"]], -1), start["committed"], goal)
     critic_loss = 0.5 * ((v - y) ** 2).mean()
     metrics = {"imagined_return": ret.detach().mean(), "imagined_reward": rewards.detach().mean()}
     return actor_loss, critic_loss, metrics

@@ -178,7 +178,7 @@ def train(cfg: TrainConfig, data_dir: str | Path, out_dir: str | Path, progress:
     ckpt_path, config_text = out_dir / "checkpoint.pt", json.dumps(same_run, sort_keys=True)
     start, last_good = 0, "none yet"
     if ckpt_path.exists():
-        ckpt = torch.load(ckpt_path, map_location=device, weights_only=True)
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)  # load_state_dict moves it
         if ckpt["config"] != config_text:
             raise ValueError(f"{out_dir} holds a run with another config; choose a new --out")
         for name, obj in (parts | optimisers).items():
@@ -236,9 +236,7 @@ def train(cfg: TrainConfig, data_dir: str | Path, out_dir: str | Path, progress:
             metrics = {k: float(v) for k, v in step_metrics.items()} | prediction_errors(model, val["x"], val["u"])
             with log_path.open("a") as fh:
                 fh.write(json.dumps({"iteration": it + 1, **metrics}) + "\n")
-            plot_predictions(
-                model, val["x"][0].cpu(), val["u"][0].cpu(), figure_columns, out_dir / "model_predictions.png"
-            )
+            plot_predictions(model, val["x"][0], val["u"][0], figure_columns, out_dir / "model_predictions.png")
             shown = ("elbo", "kl_z", "reward", "pred_1step_mse", "pred_10step_mse", "imagined_return")
             bar.set_postfix({k: f"{metrics[k]:.3g}" for k in shown if k in metrics})
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:

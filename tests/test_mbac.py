@@ -41,16 +41,19 @@ def snapshot(module: torch.nn.Module) -> list[torch.Tensor]:
 @pytest.mark.parametrize("delay", [0, 1])
 def test_imagined_states_depend_on_the_policy_only_through_the_model(delay):
     model, policy, _, _, start, _ = parts()
-    _, z_end, s_end = imagine(model, policy, start["z"], start["s"], start["committed"], start["goal"], 4, delay)
+    _, z_end, s_end, _ = imagine(model, policy, start["z"], start["s"], start["committed"], start["goal"], 4, delay)
     grads = torch.autograd.grad((z_end.sum() + s_end.sum()), list(policy.parameters()), allow_unused=True)
     assert any(g is not None and g.abs().sum() > 0 for g in grads)
 
 
-def test_the_actor_step_moves_the_policy_and_leaves_model_and_critic_unchanged():
-    model, policy, value, target, start, cfg = parts()
+@pytest.mark.parametrize("horizon, delay", [(4, 0), (1, 1)])
+def test_the_actor_step_moves_the_policy_and_leaves_model_and_critic_unchanged(horizon, delay):
+    """Even a 1-step rollout, whose new action reaches no imagined state, teaches the policy: the value sees
+    the committed actions."""
+    model, policy, value, target, start, cfg = parts(horizon=horizon)
     before = {name: snapshot(m) for name, m in (("model", model), ("value", value), ("target", target))}
     policy_before = snapshot(policy)
-    actor_loss, _, metrics = agent_losses(model, policy, value, target, start, cfg, action_delay=0)
+    actor_loss, _, metrics = agent_losses(model, policy, value, target, start, cfg, action_delay=delay)
     actor_gradients(actor_loss, policy)
     torch.optim.Adam(policy.parameters(), 1e-2).step()
     assert all(p.grad is None for m in (model, value, target) for p in m.parameters())
@@ -95,10 +98,9 @@ def test_policy_actions_stay_in_range_and_are_the_smoothed_flown_values(smoothin
             p.mul_(1e3)  # saturate the tanh
         a = policy(torch.randn(cfg.batch, 8) * 1e3, start["committed"], start["goal"])
         raw = policy(torch.randn(cfg.batch, 8), start["committed"], start["goal"], deterministic=True)
-    assert a.shape == (cfg.batch, 8, 4)
-    assert (a[..., 0].abs() <= 1).all() and (a[..., 1].abs() <= 0.5 + 1e-6).all()
+    assert a.shape == (cfg.batch, 8, 4) and (a.abs() <= 1).all()
     if smoothing == 1:
-        assert (a[..., 2] == 0).all()  # the yaw channel is scaled to zero
+        assert (a[..., 1].abs() <= 0.5 + 1e-6).all() and (a[..., 2] == 0).all()  # pitch and yaw scaled
     else:
         # The first new sub-action averages the last 5 flown ones with one fresh value.
         history = start["committed"][:, 1, 3:].sum(1)

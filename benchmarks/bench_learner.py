@@ -1,0 +1,131 @@
+"""Learner benchmark at the mocapvel preset's sizes (z 32, s 32, m 32, 128-wide MLPs), on the CPU.
+
+Prints one figure per line, each followed by a baseline measured in the same run:
+  onboard_step_ms         median filter + policy step of the controller at batch 1, one thread (goal <= 2 ms);
+                          baseline: one 2-layer 128-wide MLP forward at batch 1, the framework's per-call floor
+  model_iters_per_s       model updates (ELBO + reward, backprop through 40 steps, Adam) at batch 64;
+                          baseline: a deterministic GRU of the same width trained on the same windows
+  controller_iters_per_s  actor + critic updates (filter pass, 10 imagined steps, both optimisers) at batch 128;
+                          baseline: the same with a 1-step horizon
+
+    python benchmarks/bench_learner.py [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from learner.controller import LearntController
+from learner.data import ACT_DIM, GOAL_DIM, Windows
+from learner.mbac import Policy, Value, actor_gradients, agent_losses, polyak
+from learner.synthetic import flight, flights
+from learner.train import imagination_starts, load_config
+from learner.vld import VLD, mlp, model_loss
+
+
+def per_second(fn, repeats: int) -> float:
+    fn()  # warm-up
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return repeats / (time.perf_counter() - t0)
+
+
+def onboard_ms(model: VLD, policy: Policy, data, obs_slices, steps: int = 500) -> tuple[float, float]:
+    torch.set_num_threads(1)
+    ctrl = LearntController(model.filter, policy, data, obs_slices)
+    ep = flight("bench", steps=steps + 10)
+    committed = np.zeros((2, 8, 4), np.float32)
+    times = []
+    for t in range(steps + 10):
+        t0 = time.perf_counter()
+        a = ctrl.act(ep.obs[t], committed, ep.goal[t])
+        times.append(time.perf_counter() - t0)
+        committed = np.stack([committed[1], a])
+    net, x = mlp(64, 64, (128, 128)), torch.zeros(1, 64)
+    floor = []
+    with torch.no_grad():
+        for _ in range(steps):
+            t0 = time.perf_counter()
+            net(x)
+            floor.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times[10:]), 1e3 * statistics.median(floor)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=10)
+    args = ap.parse_args()
+    threads = torch.get_num_threads()
+    cfg = load_config("mocapvel")
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    eps = flights(4, steps=400)
+    windows = Windows(eps, cfg.data)
+    obs_dim = windows.x[0].shape[1]
+    model = VLD(cfg.vld, obs_dim, ACT_DIM, GOAL_DIM)
+    state_dim = cfg.vld.z_dim + cfg.vld.s_dim
+    policy, value = Policy(state_dim, GOAL_DIM, cfg.agent), Value(state_dim, GOAL_DIM, cfg.agent)
+    target = copy.deepcopy(value).requires_grad_(False)
+
+    step_ms, floor_ms = onboard_ms(model, policy, cfg.data, eps[0].obs_slices)
+    torch.set_num_threads(threads)
+    print(f"onboard_step_ms {step_ms:.3f}  baseline_one_mlp_ms {floor_ms:.3f}  goal_ms 2.0")
+
+    batch = {k: torch.from_numpy(v) for k, v in windows.sample(cfg.model_batch, rng).items()}
+    opt = torch.optim.Adam(model.parameters(), cfg.model_lr)
+
+    def model_step():
+        loss, _ = model_loss(model, batch, cfg.loss, 1.0)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        opt.step()
+
+    gru = torch.nn.GRU(obs_dim + ACT_DIM, cfg.vld.hidden[-1], batch_first=True)
+    head = torch.nn.Linear(cfg.vld.hidden[-1], obs_dim)
+    gru_opt = torch.optim.Adam([*gru.parameters(), *head.parameters()], cfg.model_lr)
+
+    def gru_step():
+        h, _ = gru(torch.cat([batch["x"], batch["u"]], -1)[:, :-1])
+        loss = ((head(h) - batch["x"][:, 1:]) ** 2).mean()
+        gru_opt.zero_grad()
+        loss.backward()
+        gru_opt.step()
+
+    model_rate, gru_rate = per_second(model_step, args.repeats), per_second(gru_step, args.repeats)
+    print(f"model_iters_per_s {model_rate:.2f}  baseline_gru_iters_per_s {gru_rate:.2f}  (batch {cfg.model_batch})")
+
+    opt_policy = torch.optim.Adam(policy.parameters(), cfg.agent.policy_lr)
+    opt_value = torch.optim.Adam(value.parameters(), cfg.agent.value_lr)
+
+    def agent_step(horizon: int):
+        agent_cfg = dataclasses.replace(cfg.agent, horizon=horizon)
+        start = imagination_starts(model, batch, agent_cfg.batch, rng)
+        actor_loss, critic_loss, _ = agent_losses(model, policy, value, target, start, agent_cfg, 0)
+        actor_gradients(actor_loss, policy)
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
+        opt_policy.step()
+        opt_value.zero_grad()
+        critic_loss.backward()
+        torch.nn.utils.clip_grad_norm_(value.parameters(), cfg.grad_clip)
+        opt_value.step()
+        polyak(target, value, agent_cfg.target_rate)
+
+    rate = per_second(lambda: agent_step(cfg.agent.horizon), args.repeats)
+    rate_1 = per_second(lambda: agent_step(1), args.repeats)
+    print(
+        f"controller_iters_per_s {rate:.2f}  baseline_horizon1_iters_per_s {rate_1:.2f}  "
+        f"(batch {cfg.agent.batch}, horizon {cfg.agent.horizon}, {threads} threads)"
+    )
+
+
+if __name__ == "__main__":
+    main()
