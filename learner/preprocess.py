@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learner.streams import STEP_S, SUB_STEP_S, StepWindow, config_streams
+from learner.streams import STEP_S, StepWindow, config_streams
 
 # Known limits, (low, high) per component. Roll and pitch in degrees as MSP_ATTITUDE gives them, yaw
 # wrapped to (-180, 180]; acceleration in g (MSP_RAW_IMU at 512 LSB/g); a 4S pack from 3.2 to 4.2 V per cell;
@@ -43,7 +43,9 @@ def normalise(x: np.ndarray, lo, hi) -> np.ndarray:
 def quat_to_rotation(q: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
     q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    # A stream that never delivered is padded with zeros: read its attitude as level.
+    q = np.where(norm > 0, q / np.where(norm > 0, norm, 1.0), np.array([1.0, 0.0, 0.0, 0.0]))
     w, x, y, z = np.moveaxis(q, -1, 0)
     return np.stack(
         [
@@ -74,18 +76,18 @@ def to_heading_frame(v: np.ndarray, yaw: np.ndarray) -> np.ndarray:
 
 
 class BackwardDifference:
-    """Velocity from successive positions: (p_k - p_{k-lag}) / (lag dt), once lag samples exist."""
+    """Velocity from timestamped positions: (p_k - p_{k-lag}) / (t_k - t_{k-lag}), once two samples exist."""
 
-    def __init__(self, dt: float = SUB_STEP_S, lag: int = 4) -> None:
-        self.dt, self.lag = dt, lag
-        self._history: deque[np.ndarray] = deque(maxlen=lag + 1)
+    def __init__(self, lag: int = 4) -> None:
+        self.lag = lag
+        self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=lag + 1)
 
-    def __call__(self, position) -> np.ndarray:
-        self._history.append(np.asarray(position, dtype=np.float64))
-        if len(self._history) < 2:
+    def __call__(self, t: float, position) -> np.ndarray:
+        self._history.append((t, np.asarray(position, dtype=np.float64)))
+        (t0, p0), (t1, p1) = self._history[0], self._history[-1]
+        if t1 <= t0:
             return np.zeros(3)
-        n = len(self._history) - 1
-        return (self._history[-1] - self._history[0]) / (n * self.dt)
+        return (p1 - p0) / (t1 - t0)
 
 
 class LidarFilter:

@@ -84,11 +84,16 @@ def test_heading_frame_puts_the_nose_direction_on_x(yaw):
 
 
 def test_backward_difference_by_hand():
-    d = BackwardDifference(dt=0.01, lag=2)
-    assert d([0, 0, 0]).tolist() == [0, 0, 0]
-    assert d([0.01, 0, 0]) == pytest.approx([1.0, 0, 0])
-    assert d([0.03, 0, 0]) == pytest.approx([1.5, 0, 0])  # (0.03 - 0) / (2 * 0.01)
-    assert d([0.04, 0, 0]) == pytest.approx([1.5, 0, 0])  # (0.04 - 0.01) / 0.02
+    d = BackwardDifference(lag=2)
+    assert d(0.00, [0, 0, 0]).tolist() == [0, 0, 0]
+    assert d(0.01, [0.01, 0, 0]) == pytest.approx([1.0, 0, 0])
+    assert d(0.02, [0.03, 0, 0]) == pytest.approx([1.5, 0, 0])  # (0.03 - 0) / 0.02
+    assert d(0.03, [0.04, 0, 0]) == pytest.approx([1.5, 0, 0])  # (0.04 - 0.01) / 0.02
+    assert d(0.045, [0.07, 0, 0]) == pytest.approx([0.04 / 0.025, 0, 0])  # uneven spacing: true time
+
+
+def test_a_stream_that_never_delivered_reads_level_not_nan():
+    assert rotation_6d(np.zeros(4)).tolist() == [1, 0, 0, 0, 1, 0]
 
 
 def test_lidar_moving_average_and_rate_by_hand():

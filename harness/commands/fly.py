@@ -1,0 +1,97 @@
+"""`flyhil fly`: one flight of a controller towards a goal marker, in lockstep or in real time.
+
+In lockstep (the default) the onboard loop runs in this process on the world's emulated endpoints, as fast
+as the CPU allows. With --realtime the onboard stack runs as a separate OS process (`python -m
+learner.onboard`, the program the drone runs), talking to this one only through a pty for the FC's UART and
+a UDP port for the motion capture: the "unchanged on the drone" claim, tested. The ToF ring's I2C bus does
+not cross processes, so --realtime flies the configurations without LiDAR.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from harness.fc.transport import PtyPort
+from harness.flight import fly
+from harness.sim import Start
+from harness.world import World, WorldConfig
+from learner.control import ControlLimits
+from learner.loop import LoopConfig
+from learner.streams import CONFIGS
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fly", help="fly one controller towards a goal marker", description=__doc__)
+    p.add_argument("--controller", default="pid", help="'pid', 'explore' or a learnt controller's checkpoint")
+    p.add_argument("--config", choices=sorted(CONFIGS), default="mocapvel")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--start", type=float, nargs=2, default=(0.5, -0.5), metavar=("X", "Y"), help="on the floor")
+    p.add_argument("--goal", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
+                   help="the goal marker; the drone hovers 1 m above it")  # fmt: skip
+    p.add_argument("--yaw", choices=("off", "on"), default="off")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--realtime", action="store_true", help="onboard stack in its own process, wall-clock time")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.seconds) and 0 < args.seconds <= 3600):
+        raise ValueError(f"--seconds {args.seconds!r} must be in (0, 3600]")
+    loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"))
+    start = Start(position_m=(*args.start, None))
+    goal = np.array([*args.goal, 1.0, 0.0, 0.0, 0.0])
+    t0 = time.perf_counter()
+    if args.realtime:
+        summary = fly_realtime(args, loop_config, start, goal)
+        if not summary.get("ok"):
+            print(f"flyhil fly: the onboard process failed: {summary.get('error')}", file=sys.stderr)
+            return 1
+        final = np.array(summary["final_position_m"])
+        steps, fc = summary["steps"], summary["fc"]
+    else:
+        flight = fly(args.controller, loop_config, start, goal, args.seconds, args.seed)
+        final, steps, fc = flight.records[-1].position, len(flight.records), flight.fc_identity
+    wall = time.perf_counter() - t0
+    target = goal[:3] + np.array([0.0, 0.0, 1.0])
+    print(f"flight controller  {fc}")
+    print(f"mode               {'real time, onboard stack in its own process' if args.realtime else 'lockstep'}")
+    print(f"steps flown        {steps} of 72 ms")
+    print(f"final position     x {final[0]:+.3f}  y {final[1]:+.3f}  z {final[2]:+.3f} m")
+    print(f"error to target    {np.linalg.norm(final - target) * 100:.1f} cm (target 1 m above the marker)")
+    print(f"wall time          {wall:.1f} s")
+    return 0
+
+
+def fly_realtime(args: argparse.Namespace, loop_config: LoopConfig, start: Start, goal: np.ndarray) -> dict:
+    if loop_config.uses_tof:
+        raise ValueError(f"--realtime flies configurations without LiDAR; {args.config!r} needs the I2C bus")
+    pty = PtyPort()
+    world = World(WorldConfig(tof_enabled=False), start, seed=args.seed, fc_port=pty)
+    world.set_marker(goal[:3], goal[3:7])
+    with tempfile.TemporaryDirectory(prefix="flyhil-rt-") as tmp:
+        devices = Path(tmp) / "devices.toml"
+        devices.write_text(f'[fc]\nendpoint = "{pty.path}"\n\n[mocap]\nendpoint = "udp:127.0.0.1:{world.mocap_port}"\n')
+        cmd = [sys.executable, "-m", "learner.onboard", "--devices", str(devices), "--controller", args.controller,
+               "--config", args.config, "--seconds", str(args.seconds), "--yaw", args.yaw, "--seed", str(args.seed),
+               "--goal", *map(str, args.goal)]  # fmt: skip
+        child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+        try:
+            while child.poll() is None:
+                world.run_realtime(0.05)
+            out = child.stdout.read()
+        finally:
+            if child.poll() is None:
+                child.kill()
+            pty.close()
+            world.close()
+    lines = [line for line in out.splitlines() if line.startswith("{")]
+    return json.loads(lines[-1]) if lines else {"ok": False, "error": f"no summary (exit {child.returncode})"}

@@ -1,0 +1,63 @@
+"""One flight in lockstep: the world, the onboard loop on the world's emulated endpoints, and a controller.
+
+The onboard side is built exactly as on the drone (learner.devices with every endpoint "emulated", the
+learner's own loop and drivers); only the clock and the endpoint objects come from the harness.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from harness.sim import Start
+from harness.world import LockstepClock, World, WorldConfig
+from learner.devices import DeviceConfig, open_devices
+from learner.loop import LoopConfig, OnboardLoop, StepRecord
+from learner.onboard import make_controller
+from learner.streams import StepWindow
+
+
+@dataclass
+class Flight:
+    world: World
+    loop: OnboardLoop
+    records: list[StepRecord]
+    fc_identity: str
+
+
+def random_floor_start(rng: np.random.Generator, yaw_enabled: bool, margin_m: float = 0.5) -> Start:
+    """Standing on the floor somewhere in the cage; facing a cardinal direction unless yaw is enabled."""
+    half = 1.5 - margin_m
+    yaw = rng.uniform(-math.pi, math.pi) if yaw_enabled else rng.integers(0, 4) * math.pi / 2
+    return Start(position_m=(rng.uniform(-half, half), rng.uniform(-half, half), None), rpy_rad=(0.0, 0.0, yaw))
+
+
+def fly(
+    controller: str,
+    loop_config: LoopConfig,
+    start: Start,
+    goal: np.ndarray,
+    seconds: float,
+    seed: int,
+    world_config: WorldConfig | None = None,
+    land: bool = True,
+    on_step: Callable[[StepRecord, StepWindow], None] | None = None,
+) -> Flight:
+    """Boot, arm, fly `controller` for `seconds` towards `goal` (7,), then land under PID and disarm."""
+    wc = world_config or WorldConfig()
+    wc = replace(wc, tof_enabled=loop_config.uses_tof)
+    world = World(wc, start, seed=seed)
+    world.set_marker(goal[:3], goal[3:7])
+    clock = LockstepClock(world)
+    devices = open_devices(DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
+    loop = OnboardLoop(devices, clock, loop_config, controller=None)
+    loop.controller = make_controller(controller, loop, seed)
+    try:
+        identity, records = loop.mission(seconds, goal, on_step=on_step, land=land)
+    finally:
+        devices.mocap.close()
+        world.close()
+    return Flight(world, loop, records, identity)

@@ -1,0 +1,285 @@
+"""The onboard 72 ms control loop (the paper's control-loop timing figure), as it runs on the drone.
+
+Every 9 ms tick the loop sends one sub-action as MSP_SET_RAW_RC together with the telemetry requests
+(MSP_ATTITUDE and MSP_RAW_IMU every tick, MSP_ANALOG every 44 ticks, about 400 ms), and files every reply
+and mocap packet that has arrived into its stream buffer. Every 8 ticks (a 72 ms step boundary t) it reads the
+ToF ring, assembles and preprocesses obs[t] and asks the controller for actions[t+1].
+
+Alignment (one interval of action delay): at boundary t, actions[t] (chosen at t-1) is being flown; the
+controller sees obs[t] and the two committed actions (actions[t-1], actions[t]) and returns actions[t+1], which
+is flown in (t+1, t+2]. `action_delay` = 1 interval is the only value the loop implements; the recorder
+writes actions[t] beside obs[t] (learner/episode.py), so the model's alignment is a training setting.
+
+Link budget at 115200 baud (11.5 bytes per ms, 103 bytes per 9 ms tick each way): to the FC, SET_RAW_RC with
+8 channels (22 B) + ATTITUDE (6 B) + RAW_IMU (6 B) + ANALOG (6 B) = 40 B; from it, the RC ack (6 B) + attitude
+(12 B) + IMU (24 B) + analog (13 B) = 55 B. Both fit with room to spare; Betaflight answers one command per
+serial task run, so its serial_update_rate_hz must be well above the 333 commands a second this sends.
+
+Degraded data: a stream the configuration needs that comes up short is flagged stale in that step. After
+`stale_hover_steps` stale steps in a row the controller is bypassed for a level, centre-throttle hover; after
+`stale_disarm_s` the loop lands (throttle down) and disarms. A dead FC link (no reply for `fc_timeout_s`) ends
+the flight with an error naming it: the FC's own failsafe then takes over, as on the real drone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from learner.clock import Clock
+from learner.control import CommandShaper, ControlLimits
+from learner.controller import Controller
+from learner.devices import Devices
+from learner.drivers.msp_client import (
+    MspClient,
+    decode_analog_volts,
+    decode_attitude,
+    decode_raw_imu,
+    decode_status_ex,
+)
+from learner.episode import SUB_ACTIONS
+from learner.msp import commands as msp
+from learner.preprocess import BackwardDifference, Preprocessor, yaw_of
+from learner.streams import STREAMS, SUB_STEP_S, StepWindow, StreamBuffer, assemble, config_streams
+from learner.tof_layout import read_layout
+
+AUX_LOW, AUX_HIGH = 1000, 1900
+THROTTLE_OFF_US = 1000
+BATTERY_EVERY = 44  # ticks: about 400 ms, the paper's battery stream
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """[loop]: the onboard loop's settings."""
+
+    config: str = "mocapvel"  # the drone configuration: which streams the model sees
+    limits: ControlLimits = field(default_factory=ControlLimits)
+    action_delay: int = 1  # intervals between choosing an interval's actions and flying them
+    tof: bool | None = None  # read the ToF ring; None: when the configuration uses the LiDAR
+    arm_timeout_s: float = 10.0  # Betaflight refuses to arm for its 5 s boot grace time
+    fc_timeout_s: float = 0.5
+    stale_hover_steps: int = 3
+    stale_disarm_s: float = 2.0
+    velocity_lag: int = 4  # mocap samples the MocapVel velocity differences over (about 33 ms)
+
+    def __post_init__(self) -> None:
+        config_streams(self.config)
+        if self.action_delay != 1:
+            raise ValueError(f"loop action_delay={self.action_delay}: the onboard loop implements 1 interval")
+
+    @property
+    def uses_tof(self) -> bool:
+        return "lidar" in config_streams(self.config) if self.tof is None else self.tof
+
+
+@dataclass
+class StepRecord:
+    """What the loop saw and did at one 72 ms step boundary t."""
+
+    t_s: float
+    obs: np.ndarray
+    actions: np.ndarray  # actions[t]: the 8 sub-actions flown in (t, t+1]
+    goal: np.ndarray
+    position: np.ndarray  # mocap pose at t (the cage-frame truth the reward uses)
+    velocity: np.ndarray
+    yaw: float
+    stale: tuple[str, ...]
+    safe_mode: str  # "" normal, "hover" controller bypassed, "land" landing
+    armed: bool
+
+
+class FlightError(RuntimeError):
+    """The onboard loop could not go on (a dead link, a refusal to arm); the message names the device."""
+
+
+class OnboardLoop:
+    def __init__(self, devices: Devices, clock: Clock, config: LoopConfig, controller: Controller) -> None:
+        self.devices = devices
+        self.clock = clock
+        self.config = config
+        self.controller = controller
+        self.msp = MspClient(devices.fc)
+        self.buffers = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
+        self.raw: dict[str, list[np.ndarray]] = {name: [] for name in STREAMS} | {"rc": []}
+        layout = read_layout(devices.tof_layout) if devices.tof_layout is not None else None
+        directions = np.array([m.direction for m in layout.sensors]) if layout is not None else None
+        self.pre = Preprocessor(config.config, directions)
+        self.shaper = CommandShaper(config.limits)
+        self._velocity = BackwardDifference(lag=config.velocity_lag)
+        self.tof = None
+        if config.uses_tof:
+            from learner.drivers.vl53l1x import TofRingDriver
+
+            if devices.i2c is None or layout is None:
+                raise FlightError(f"configuration {config.config!r} needs the ToF ring, but no I2C bus was opened")
+            self.tof = TofRingDriver(devices.i2c, devices.xshut, layout, sleep=devices.sleep)
+        self.armed = False
+        self.arming_flags = 0
+        self._last_reply_s = 0.0
+        self._aux = AUX_LOW
+
+    # -- device I/O ------------------------------------------------------------------------------------
+    def _push(self, name: str, t: float, values) -> None:
+        values = np.asarray(values, dtype=np.float64)
+        self.buffers[name].push(t, values)
+        self.raw[name].append(np.concatenate([[t], values]))
+
+    def drain(self) -> None:
+        """File every MSP reply and mocap packet that has arrived into its stream."""
+        now = self.clock.now()
+        for f in self.msp.replies():
+            self._last_reply_s = now
+            if f.cmd == msp.MSP_ATTITUDE:
+                a = decode_attitude(f.payload)
+                self._push("imu_attitude", now, [a.roll_deg, a.pitch_deg, a.yaw_deg])
+            elif f.cmd == msp.MSP_RAW_IMU:
+                self._push("imu_acc", now, decode_raw_imu(f.payload).acc_g)
+            elif f.cmd == msp.MSP_ANALOG:
+                self._push("battery", now, [decode_analog_volts(f.payload)])
+            elif f.cmd == msp.MSP_STATUS_EX:
+                status = decode_status_ex(f.payload)
+                self.armed, self.arming_flags = status.armed, status.arming_disable_flags
+        drone, marker = self.devices.mocap.poll()
+        # Mocap samples are filed at their arrival on the drone's clock (the tracker's clock is another
+        # machine's); the velocity uses the tracker's capture times, which are exact between its frames.
+        for s in drone:
+            self._push("mocap_pose", now, [*s.position_m, *s.quaternion])
+            self._push("mocap_velocity", now, self._velocity(s.t_s, s.position_m))
+            self._push("compass", now, [float(yaw_of(np.array(s.quaternion)))])
+        for s in marker:
+            self._push("goal", now, [*s.position_m, *s.quaternion])
+
+    def send(self, rc_aetr: list[int], tick: int, extra: tuple[int, ...] = ()) -> None:
+        channels = [*rc_aetr, self._aux, AUX_HIGH, 1500, 1500]  # AUX1 arm, AUX2 angle mode
+        self.raw["rc"].append(np.array([self.clock.now(), *channels], dtype=np.float64))
+        frames = [(msp.MSP_SET_RAW_RC, self.msp.raw_rc_payload(channels)), (msp.MSP_ATTITUDE, b""),
+                  (msp.MSP_RAW_IMU, b"")]  # fmt: skip
+        if tick % BATTERY_EVERY == 0:
+            frames.append((msp.MSP_ANALOG, b""))
+        frames += [(cmd, b"") for cmd in extra]
+        self.msp.send_many(frames)
+
+    def _tick_wait(self, t: float) -> None:
+        self.clock.wait_until(t)
+        self.drain()
+        if t - self._last_reply_s > self.config.fc_timeout_s and self._last_reply_s > 0:
+            raise FlightError(
+                f"the flight controller stopped answering on its serial link at {self._last_reply_s:.2f} s"
+            )
+
+    # -- phases ----------------------------------------------------------------------------------------
+    def boot(self) -> str:
+        """Identify the FC and bring up the ToF ring. Returns the FC's identity."""
+        ident = self.msp.identify(lambda dt: self.clock.wait_until(self.clock.now() + dt))
+        self._last_reply_s = self.clock.now()
+        if self.tof is not None:
+            self.tof.boot()
+            self.tof.start()
+        return ident
+
+    def arm(self) -> None:
+        """Hold the arm switch low with throttle off, then raise it until the FC reports armed."""
+        t0 = self.clock.now()
+        tick = 0
+        self._aux = AUX_LOW
+        while True:
+            t = t0 + tick * SUB_STEP_S
+            self._tick_wait(t)
+            if self.armed:
+                return
+            # Betaflight wants to see the switch low before it will take a rising edge (ARMSWITCH flag).
+            ready = t - t0 > 0.5 and self.arming_flags & ~(1 << 19) == 0
+            self._aux = AUX_HIGH if ready else AUX_LOW
+            self.send([1500, 1500, THROTTLE_OFF_US, 1500], tick, extra=(msp.MSP_STATUS_EX,))
+            tick += 1
+            if t - t0 > self.config.arm_timeout_s:
+                names = msp.arming_disable_flag_names(self.arming_flags)
+                raise FlightError(f"the flight controller refused to arm within {self.config.arm_timeout_s} s: {names}")
+
+    def disarm(self, ticks: int = 20) -> None:
+        self._aux = AUX_LOW
+        t0 = self.clock.now()
+        for tick in range(ticks):
+            self._tick_wait(t0 + tick * SUB_STEP_S)
+            self.send([1500, 1500, THROTTLE_OFF_US, 1500], tick, extra=(msp.MSP_STATUS_EX,))
+
+    def _truth(self) -> tuple[np.ndarray, np.ndarray, float]:
+        pose = self.buffers["mocap_pose"].latest()
+        vel = self.buffers["mocap_velocity"].latest()
+        if pose is None:
+            return np.full(3, np.nan), np.full(3, np.nan), float("nan")
+        return pose[1][:3].copy(), (vel[1].copy() if vel else np.zeros(3)), float(yaw_of(pose[1][3:]))
+
+    def fly(
+        self, seconds: float, goal: np.ndarray, on_step: Callable[[StepRecord, StepWindow], None] | None = None
+    ) -> list[StepRecord]:
+        """Fly the controller for `seconds` (armed already). Returns one record per 72 ms step."""
+        self.pre.reset()
+        self.shaper.reset()
+        self.controller.reset(goal)
+        records: list[StepRecord] = []
+        zeros = np.zeros((SUB_ACTIONS, 4))
+        flying, chosen, previous = zeros, zeros, zeros
+        stale_run, stale_since = 0, None
+        safe_mode = ""
+        t0 = self.clock.now()
+        n_ticks = round(seconds / SUB_STEP_S)
+        for tick in range(n_ticks + 1):
+            t = t0 + tick * SUB_STEP_S
+            self._tick_wait(t)
+            if tick % SUB_ACTIONS == 0:
+                if self.tof is not None:
+                    self._push("lidar", t, self.tof.poll())
+                window = assemble(self.buffers, self.config.config, t)
+                obs = self.pre(window)
+                needed_stale = [s for s in window.stale if s != "battery"]
+                stale_run = stale_run + 1 if needed_stale else 0
+                stale_since = (stale_since or t) if needed_stale else None
+                previous, flying = flying, chosen
+                if stale_since is not None and t - stale_since >= self.config.stale_disarm_s:
+                    safe_mode = "land"
+                elif stale_run >= self.config.stale_hover_steps:
+                    safe_mode = "hover"
+                else:
+                    safe_mode = ""
+                if safe_mode:
+                    chosen = zeros.copy()
+                    if safe_mode == "land":
+                        chosen[:, 3] = -1.0
+                else:
+                    chosen = np.clip(self.controller.act(obs, np.stack([previous, flying]), goal), -1.0, 1.0)
+                position, velocity, yaw = self._truth()
+                rec = StepRecord(t, obs, flying.copy(), np.asarray(goal, dtype=np.float64), position, velocity, yaw,
+                                 window.stale, safe_mode, self.armed)  # fmt: skip
+                if tick < n_ticks:
+                    records.append(rec)
+                if on_step is not None:
+                    on_step(rec, window)
+                if safe_mode == "land" and position[2] < 0.15:
+                    break
+            if tick == n_ticks:
+                break
+            _, rc = self.shaper(flying[tick % SUB_ACTIONS])
+            self.send(rc, tick, extra=(msp.MSP_STATUS_EX,) if tick % SUB_ACTIONS == 4 else ())
+        return records
+
+    def mission(
+        self, seconds: float, goal: np.ndarray, on_step: Callable | None = None, land: bool = True
+    ) -> tuple[str, list[StepRecord]]:
+        """Boot, arm, fly the controller for `seconds`, then land where it is under PID and disarm."""
+        from learner.pid import PidController  # the landing is the PID's job whatever flew before
+
+        identity = self.boot()
+        self.arm()
+        records = self.fly(seconds, goal, on_step=on_step)
+        if land:
+            flier = self.controller
+            lander = PidController(self.buffers, limits=self.config.limits)
+            lander.land()
+            self.controller = lander
+            self.fly(3.0, goal)
+            self.disarm()
+            self.controller = flier
+        return identity, records

@@ -1,0 +1,74 @@
+"""The onboard program, as it starts on the drone's Raspberry Pi:
+
+    python -m learner.onboard --devices learner/configs/drone.toml --controller pid --seconds 30 --goal 0 0 0
+
+It opens the devices the config names, boots the FC link (and the ToF ring when the configuration uses it),
+arms, flies the controller towards the goal marker in wall-clock time, lands under PID, disarms, and prints
+one JSON line summarising the flight. The harness's real-time mode (`flyhil fly --realtime`) starts exactly
+this program in a separate process, with a device config that points at its pty and UDP port.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from learner.clock import WallClock
+from learner.control import ControlLimits
+from learner.devices import load_device_config, open_devices
+from learner.loop import FlightError, LoopConfig, OnboardLoop
+from learner.pid import ExplorationConfig, PidController
+from learner.streams import CONFIGS
+
+
+def make_controller(spec: str, loop: OnboardLoop, seed: int):
+    """'pid' (fly to the goal), 'explore' (the PID chasing random targets) or a learnt controller's checkpoint."""
+    if spec in ("pid", "explore"):
+        exploration = ExplorationConfig() if spec == "explore" else None
+        return PidController(loop.buffers, limits=loop.config.limits, explore=exploration, seed=seed)
+    from learner.controller import load_controller
+
+    return load_controller(spec, seed=seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="learner.onboard", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--devices", required=True, help="device config (TOML)")
+    ap.add_argument("--controller", default="pid", help="'pid' or a learnt controller's checkpoint")
+    ap.add_argument("--config", choices=sorted(CONFIGS), default="mocapvel")
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--goal", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"))
+    ap.add_argument("--yaw", choices=("off", "on"), default="off")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"))
+    devices = open_devices(load_device_config(args.devices), tof=loop_config.uses_tof)
+    clock = WallClock()
+    loop = OnboardLoop(devices, clock, loop_config, controller=None)
+    loop.controller = make_controller(args.controller, loop, args.seed)
+    goal = np.array([*args.goal, 1.0, 0.0, 0.0, 0.0])
+    try:
+        identity, records = loop.mission(args.seconds, goal)
+    except FlightError as e:
+        print(json.dumps({"ok": False, "error": str(e)}), flush=True)
+        return 1
+    finally:
+        devices.mocap.close()
+    heights = [float(r.position[2]) for r in records]
+    print(json.dumps({
+        "ok": True,
+        "fc": identity,
+        "steps": len(records),
+        "final_position_m": [float(v) for v in records[-1].position],
+        "heights_m": heights,
+        "stale_steps": sum(bool(r.stale) for r in records),
+    }), flush=True)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
