@@ -172,8 +172,7 @@ def train(cfg: TrainConfig, data_dir: str | Path, out_dir: str | Path, progress:
     parts = {"model": model, "policy": policy, "value": value, "target": target}
     optimisers = {"opt_model": opt_model, "opt_policy": opt_policy, "opt_value": opt_value}
 
-    # Resume.
-    # A run may be resumed with more iterations or on another device; anything else makes it another run.
+    # Resume. A run may go on with more iterations or on another device; any other change makes another run.
     same_run = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("iterations", "device")}
     ckpt_path, config_text = out_dir / "checkpoint.pt", json.dumps(same_run, sort_keys=True)
     start, last_good = 0, "none yet"

@@ -153,11 +153,12 @@ class Filter(nn.Module):
         return mean[..., :nz], var[..., :nz], mean[..., nz:], var[..., nz:]
 
     def s_prior(self, z: Tensor, s: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """p(s_t | s_{t-1}, z_{t-1}, u_{t-1}) = N(g(s_{t-1}, z_{t-1}, u_{t-1}))."""
         return self.s_trans(torch.cat([s, z, u], dim=-1))
 
-    def z_prior(self, z: Tensor, s_next: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+    def z_trans(self, z: Tensor, s_next: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """p(z_t | z_{t-1}, s_t, u_{t-1}): mean z + A_t z + B_t u, variance C_t, mixed by alpha_t(s_t)."""
         alpha = torch.sigmoid(self.alpha(s_next))
-        # sum_i alpha_i (A_i z) rather than (sum_i alpha_i A_i) z: the same, without a (B, n, n) temporary.
         az = torch.einsum("bm,bmi->bi", alpha, torch.einsum("mij,bj->bmi", self.A, z))
         bu = torch.einsum("bm,bmi->bi", alpha, torch.einsum("mij,bj->bmi", self.B, u))
         var = (alpha @ F.softplus(self.C) + VAR_FLOOR).clamp(max=VAR_CEIL)
@@ -181,7 +182,7 @@ class Filter(nn.Module):
         """One open-loop step of the generative transition: (z_t, s_t, u_t) -> (z_{t+1}, s_{t+1})."""
         s_mean, s_var = self.s_prior(z, s, u)
         s_next = s_mean if mean_only else sample(s_mean, s_var, generator)
-        z_mean, z_var = self.z_prior(z, s_next, u)
+        z_mean, z_var = self.z_trans(z, s_next, u)
         return (z_mean if mean_only else sample(z_mean, z_var, generator)), s_next
 
     def filter_step(
@@ -192,7 +193,7 @@ class Filter(nn.Module):
         s_prior = self.s_prior(z, s, u)
         s_post = fuse(*s_prior, ms, vs)
         s_next = s_post[0] if mean_only else sample(*s_post)
-        z_prior = self.z_prior(z, s_next, u)
+        z_prior = self.z_trans(z, s_next, u)
         z_post = fuse(*z_prior, mz, vz)
         z_next = z_post[0] if mean_only else sample(*z_post)
         return {"z": z_next, "s": s_next, "z_post": z_post, "z_prior": z_prior, "s_post": s_post, "s_prior": s_prior}
