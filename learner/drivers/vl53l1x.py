@@ -287,7 +287,7 @@ class TofReadout:
     """The ring after one poll, one entry per layout sensor."""
 
     ranges_m: np.ndarray  # latest valid range, NaN where the latest status is not valid or the part is lost
-    status: np.ndarray  # ULD range status of the latest reading, NO_READING before the first
+    status: np.ndarray  # ULD range status of the latest reading (255: unknown), NO_READING before the first
     fresh: np.ndarray  # bool: read in this poll
     answering: np.ndarray  # bool: false for parts lost at boot or in flight
 
@@ -383,7 +383,7 @@ class TofRingDriver:
             part.wait_booted()
             part.set_address(self.addresses[i])
             found = part.model_id()
-        except (OSError, TimeoutError) as e:
+        except OSError as e:  # a NACK, or the TimeoutError (an OSError too) of a boot that never ends
             self._fault(i, f"no answer at boot ({e})", part.address)
             return False
         if found != MODEL_ID:
