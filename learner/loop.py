@@ -231,7 +231,7 @@ class OnboardLoop:
             self._tick_wait(t)
             if tick % SUB_ACTIONS == 0:
                 if self.tof is not None:
-                    self._push("lidar", t, self.tof.poll())
+                    self._push("lidar", t, self.tof.poll().ranges_m)
                 window = assemble(self.buffers, self.config.config, t)
                 obs = self.pre(window)
                 needed_stale = [s for s in window.stale if s != "battery"]

@@ -1,0 +1,235 @@
+"""The onboard stack in closed loop on the emulated devices: drivers, alignment, PID hover, degradation, recorder."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import types
+
+import numpy as np
+import pytest
+
+from harness.flight import fly
+from harness.sim import Start
+from harness.world import LockstepClock, World, WorldConfig
+from learner.devices import DeviceConfig, EmulatedEndpoints, layout_path, load_device_config, open_devices
+from learner.drivers.msp_client import MspClient
+from learner.episode import load_folder, read_index
+from learner.loop import FlightError, LoopConfig, OnboardLoop
+from learner.msp import commands as msp
+
+GOAL = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+TARGET = np.array([0.0, 0.0, 1.0])
+
+
+def test_drivers_boot_and_read_through_the_emulated_endpoints():
+    world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.4, -0.3, None), rpy_rad=(0, 0, 0.5)))
+    world.set_marker((1.0, 1.0, 0.0))
+    devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
+    clock = LockstepClock(world)
+    client = MspClient(devices.fc)
+    assert client.identify(lambda dt: clock.wait_until(clock.now() + dt)) == "BTFL 3.5.7"
+    clock.wait_until(0.5)
+    drone, marker = devices.mocap.poll()
+    assert len(drone) == pytest.approx(0.5 * 120, abs=3)  # 120 Hz, less the 5 ms latency
+    s = world.sim.state()
+    assert drone[-1].position_m == pytest.approx(s.position_m, abs=2e-3)
+    assert np.abs(np.array(drone[-1].quaternion) - np.array(s.quaternion)).max() < 5e-3
+    assert marker[-1].position_m == pytest.approx((1.0, 1.0, 0.0), abs=2e-3)
+    devices.mocap.close()
+    world.close()
+
+
+def test_real_endpoints_are_built_from_the_drone_config_without_opening_hardware(monkeypatch):
+    cfg = load_device_config()
+    assert (cfg.fc.endpoint, cfg.fc.baudrate, cfg.tof.bus) == ("/dev/ttyAMA0", 115200, "/dev/i2c-1")
+    assert len(set(cfg.tof.xshut_pins)) == 24 and layout_path(cfg.tof.layout).is_file()
+    opened = {}
+    serial = types.SimpleNamespace(Serial=lambda port, **kw: opened.setdefault("serial", (port, kw)))
+    smbus2 = types.SimpleNamespace(SMBus=lambda bus: opened.setdefault("i2c", bus))
+    gpiozero = types.SimpleNamespace(
+        DigitalOutputDevice=lambda pin, initial_value: opened.setdefault("gpio", []).append(pin)
+    )
+    for name, module in (("serial", serial), ("smbus2", smbus2), ("gpiozero", gpiozero)):
+        monkeypatch.setitem(sys.modules, name, module)
+    cfg = DeviceConfig(cfg.fc, cfg.tof, type(cfg.mocap)("udp:127.0.0.1:0"))  # any free port for the test
+    devices = open_devices(cfg)
+    assert opened["serial"] == ("/dev/ttyAMA0", {"baudrate": 115200, "timeout": 0, "write_timeout": 1.0})
+    assert opened["i2c"] == "/dev/i2c-1" and opened["gpio"] == list(cfg.tof.xshut_pins)
+    devices.mocap.close()
+
+
+def test_a_missing_emulated_device_is_named():
+    with pytest.raises(ValueError, match=r"fc\.endpoint is 'emulated'"):
+        open_devices(DeviceConfig(), EmulatedEndpoints(mocap_port=1))
+    with pytest.raises(ValueError, match=r"tof\.xshut_pins"):
+        DeviceConfig(tof=type(DeviceConfig().tof)(bus="/dev/i2c-1"))
+
+
+@pytest.fixture(scope="module")
+def pid_flight():
+    return fly("pid", LoopConfig(), Start(position_m=(0.5, -0.5, None)), GOAL, 12.0, seed=3)
+
+
+def test_pid_takes_off_and_holds_a_hover_within_10_cm_for_5_s(pid_flight):
+    t = np.array([r.t_s for r in pid_flight.records])
+    p = np.stack([r.position for r in pid_flight.records])
+    assert p[0, 2] < 0.1  # it started on the floor
+    last = t > t[-1] - 5.0
+    assert np.linalg.norm(p[last] - TARGET, axis=1).max() < 0.10
+    assert not any(r.stale for r in pid_flight.records[5:])
+    assert all(r.armed for r in pid_flight.records[2:])
+
+
+def test_link_budget_every_telemetry_request_is_answered(pid_flight):
+    """Each 9 ms tick asks for the attitude and the IMU; at 115200 baud and 1000 Hz serial all answers come."""
+    loop = pid_flight.loop
+    ticks = len(loop.raw["rc"])
+    assert len(loop.raw["imu_attitude"]) >= ticks - 2
+    assert len(loop.raw["imu_acc"]) >= ticks - 2
+    assert loop.msp.errors == []
+
+
+class OneRollStep:
+    """Outputs roll +0.5 for the whole interval chosen at step `n`, zero otherwise."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.k = n, 0
+
+    def reset(self, goal):
+        self.k = 0
+
+    def act(self, obs, committed, goal):
+        out = np.zeros((8, 4))
+        if self.k == self.n:
+            out[:, 0] = 0.5
+        self.k += 1
+        return out
+
+
+def test_alignment_an_action_chosen_at_t_is_flown_in_t_plus_1_and_seen_in_obs_t_plus_2():
+    world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
+    devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
+    loop = OnboardLoop(devices, LockstepClock(world), LoopConfig(), OneRollStep(n=10))
+    loop.boot()
+    loop.arm()
+    records = loop.fly(2.0, GOAL)
+    rolls = [float(np.abs(r.actions[:, 0]).max()) for r in records]
+    # Chosen at step 10, flown (recorded as actions[t]) at step 11 and nowhere else.
+    assert [i for i, v in enumerate(rolls) if v > 0] == [11]
+    rc = np.stack(loop.raw["rc"])
+    first_roll_us = rc[rc[:, 1] > 1500][0, 0]
+    assert records[11].t_s <= first_roll_us < records[11].t_s + 0.009
+    # The FC's attitude answers in obs[12] (the window (t11, t12]), not in obs[11].
+    roll_col = loop.pre.slices["imu_attitude"][0]
+    obs_roll = [float(np.abs(r.obs[roll_col : roll_col + 24 : 3]).max()) for r in records]
+    assert obs_roll[11] < 0.1 / 180 and obs_roll[12] > 0.8 / 180  # degrees, normalised by 180
+    devices.mocap.close()
+    world.close()
+
+
+def test_mocap_dropout_is_flagged_then_hovers_then_lands():
+    world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
+    devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
+    from learner.pid import PidController
+
+    loop = OnboardLoop(devices, LockstepClock(world), LoopConfig(), controller=None)
+    loop.controller = PidController(loop.buffers)
+    loop.boot()
+    loop.arm()
+    loop.fly(6.0, GOAL)  # up and hovering
+    world.mocap._send = lambda data: None  # the tracker's WiFi relay goes quiet
+    records = loop.fly(6.0, GOAL)
+    modes = [r.safe_mode for r in records]
+    assert "mocap_pose" in records[2].stale
+    assert "hover" in modes and modes[-1] == "land"
+    assert world.sim.state().position_m[2] < 0.2  # it came down instead of flying blind
+    devices.mocap.close()
+    world.close()
+
+
+def test_a_dead_fc_link_ends_the_flight_naming_it():
+    world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
+    devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
+    from learner.pid import PidController
+
+    loop = OnboardLoop(devices, LockstepClock(world), LoopConfig(), controller=None)
+    loop.controller = PidController(loop.buffers)
+    loop.boot()
+    loop.arm()
+    world.board.fc.port = None  # the UART wire comes off
+    with pytest.raises(FlightError, match="flight controller stopped answering"):
+        loop.fly(3.0, GOAL)
+    devices.mocap.close()
+    world.close()
+
+
+def test_garbage_on_the_link_is_dropped_and_the_flight_goes_on(pid_flight):
+    world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
+    devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
+    client = MspClient(devices.fc)
+    clock = LockstepClock(world)
+    rng = np.random.default_rng(0)
+    world.pipe.write(bytes(rng.integers(0, 256, 300, dtype=np.uint8)))  # line noise towards the FC
+    clock.wait_until(0.1)
+    client.replies()
+    assert client.identify(lambda dt: clock.wait_until(clock.now() + dt)) == "BTFL 3.5.7"
+    client.send(msp.MSP_ATTITUDE)
+    clock.wait_until(clock.now() + 0.02)
+    assert [f.cmd for f in client.replies()] == [msp.MSP_ATTITUDE]
+    devices.mocap.close()
+    world.close()
+
+
+def test_collect_survives_kill_9_and_resumes(tmp_path):
+    out = tmp_path / "data"
+    cmd = [
+        sys.executable,
+        "-m",
+        "harness.cli",
+        "collect",
+        "--minutes",
+        "1",
+        "--episode-seconds",
+        "10",
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while len(read_index(out)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)  # into the next episode
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    kept = read_index(out)
+    assert len(kept) >= 2
+    assert {e.name for e in load_folder(out)} == set(kept)  # every indexed episode is whole
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
+    episodes = load_folder(out)
+    assert len(episodes) == 6
+    ep = episodes[0]
+    assert ep.obs.shape[1] == 145 and ep.actions.shape[1:] == (8, 4)
+    assert {"imu_attitude", "mocap_pose", "rc", "battery"} <= set(ep.raw)
+    assert ep.meta["code_version"] and ep.seed == 0
+
+
+def test_realtime_mode_flies_a_10_s_hover_with_the_onboard_stack_in_its_own_process():
+    cmd = [sys.executable, "-m", "harness.cli", "fly", "--realtime", "--seconds", "10", "--start", "0.3", "0.3"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "own process" in out.stdout
+    err_cm = float(out.stdout.split("error to target")[1].split("cm")[0])
+    assert err_cm < 10.0
+
+
+def test_the_onboard_program_reports_a_missing_fc_clearly(tmp_path):
+    devices = tmp_path / "devices.toml"
+    devices.write_text('[fc]\nendpoint = "/dev/nonexistent-tty"\n\n[mocap]\nendpoint = "udp:127.0.0.1:0"\n')
+    out = subprocess.run([sys.executable, "-m", "learner.onboard", "--devices", str(devices)],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert out.returncode != 0
+    assert "/dev/nonexistent-tty" in out.stderr + out.stdout
