@@ -1,0 +1,68 @@
+"""Real-time factor of the whole closed loop in lockstep, beside the sim + FC alone, measured in one run.
+
+    python benchmarks/bench_loop.py [--seconds 10] [--repeats 3]
+
+Prints one figure per line, medians over repeats:
+  loop_realtime_factor X           sim, FC, IMU, mocap, drivers, streams, preprocessing and PID (MocapVel)
+  loop_lidar_realtime_factor X     the same with the 24-sensor ToF ring on its I2C bus (LiDARVel)
+  fc_realtime_factor Y             sim + FC + IMU only, as benchmarks/bench_fc.py measures it
+Each flight is timed from the moment it is armed and airborne, so booting is not counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from harness.sim import Start
+from harness.world import LockstepClock, World, WorldConfig
+from learner.devices import DeviceConfig, open_devices
+from learner.loop import LoopConfig, OnboardLoop
+from learner.onboard import make_controller
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_fc import bench_fc
+
+GOAL = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+
+
+def loop_rtf(config: str, seconds: float) -> float:
+    cfg = LoopConfig(config=config)
+    world = World(WorldConfig(tof_enabled=cfg.uses_tof), Start(position_m=(0.3, -0.3, None)), seed=1)
+    clock = LockstepClock(world)
+    devices = open_devices(DeviceConfig(), world.endpoints(), tof=cfg.uses_tof)
+    loop = OnboardLoop(devices, clock, cfg, controller=None)
+    loop.controller = make_controller("pid", loop, seed=1)
+    loop.boot()
+    loop.arm()
+    loop.fly(3.0, GOAL)  # take off
+    t_sim, t0 = clock.now(), time.perf_counter()
+    loop.fly(seconds, GOAL)
+    rtf = (clock.now() - t_sim) / (time.perf_counter() - t0)
+    devices.mocap.close()
+    world.close()
+    return rtf
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    loops, lidar, fcs = [], [], []
+    for _ in range(args.repeats):
+        loops.append(loop_rtf("mocapvel", args.seconds))
+        lidar.append(loop_rtf("lidarvel", args.seconds))
+        fcs.append(bench_fc())
+    print(f"loop_realtime_factor {statistics.median(loops):.1f}")
+    print(f"loop_lidar_realtime_factor {statistics.median(lidar):.1f}")
+    print(f"fc_realtime_factor {statistics.median(fcs):.1f}")
+
+
+if __name__ == "__main__":
+    main()
