@@ -28,7 +28,7 @@ from learner.onboard import make_controller
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_fc import bench_fc
 
-GOAL = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+GOAL = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0])  # hover 1 m over the centre
 
 
 def loop_rtf(config: str, seconds: float) -> float:

@@ -16,7 +16,7 @@ from harness.sim import Start
 from harness.world import LockstepClock, World, WorldConfig
 from learner.devices import DeviceConfig, open_devices
 from learner.loop import LoopConfig, OnboardLoop, StepRecord
-from learner.onboard import make_controller
+from learner.onboard import HOVER_HEIGHT_M, make_controller
 from learner.streams import StepWindow
 
 
@@ -44,13 +44,16 @@ def fly(
     seed: int,
     world_config: WorldConfig | None = None,
     land: bool = True,
-    on_step: Callable[[StepRecord, StepWindow], None] | None = None,
+    on_step: Callable[[StepRecord, StepWindow], bool | None] | None = None,
+    marker: tuple[float, float, float] | None = None,
 ) -> Flight:
-    """Boot, arm, fly `controller` for `seconds` towards `goal` (7,), then land under PID and disarm."""
+    """Boot, arm, fly `controller` for `seconds` towards `goal` (7,: the pose to hover at), then land under PID
+    and disarm. The goal marker the mocap sees lies `marker`, by default HOVER_HEIGHT_M below the goal.
+    `on_step` may return True to end the flight early."""
     wc = world_config or WorldConfig()
     wc = replace(wc, tof_enabled=loop_config.uses_tof)
     world = World(wc, start, seed=seed)
-    world.set_marker(goal[:3], goal[3:7])
+    world.set_marker(marker or (goal[0], goal[1], goal[2] - HOVER_HEIGHT_M), goal[3:7])
     clock = LockstepClock(world)
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
     loop = OnboardLoop(devices, clock, loop_config, controller=None)

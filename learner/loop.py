@@ -213,9 +213,11 @@ class OnboardLoop:
         return pose[1][:3].copy(), (vel[1].copy() if vel else np.zeros(3)), float(yaw_of(pose[1][3:]))
 
     def fly(
-        self, seconds: float, goal: np.ndarray, on_step: Callable[[StepRecord, StepWindow], None] | None = None
+        self, seconds: float, goal: np.ndarray, on_step: Callable[[StepRecord, StepWindow], bool | None] | None = None
     ) -> list[StepRecord]:
-        """Fly the controller for `seconds` (armed already). Returns one record per 72 ms step."""
+        """Fly the controller for `seconds` (armed already) towards `goal` (7,), the pose to hover at: on the
+        drone, the goal marker's position raised by the hover height. Returns one record per 72 ms step;
+        `on_step` sees each and may return True to end the flight there."""
         self.pre.reset()
         self.shaper.reset()
         self.controller.reset(goal)
@@ -255,8 +257,8 @@ class OnboardLoop:
                                  window.stale, safe_mode, self.armed)  # fmt: skip
                 if tick < n_ticks:
                     records.append(rec)
-                if on_step is not None:
-                    on_step(rec, window)
+                if on_step is not None and on_step(rec, window):
+                    break
                 if safe_mode == "land" and position[2] < 0.15:
                     break
             if tick == n_ticks:

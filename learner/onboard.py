@@ -23,6 +23,8 @@ from learner.loop import FlightError, LoopConfig, OnboardLoop
 from learner.pid import ExplorationConfig, PidController
 from learner.streams import CONFIGS
 
+HOVER_HEIGHT_M = 1.0  # the goal is this far above the marker (the scenarios' hover_height_m)
+
 
 def make_controller(spec: str, loop: OnboardLoop, seed: int):
     """'pid' (fly to the goal), 'explore' (the PID chasing random targets) or a learnt controller's checkpoint."""
@@ -41,7 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller", default="pid", help="'pid' or a learnt controller's checkpoint")
     ap.add_argument("--config", choices=sorted(CONFIGS), default="mocapvel")
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--goal", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"))
+    ap.add_argument("--goal", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
+                    help="the goal marker; the drone hovers 1 m above it")  # fmt: skip
     ap.add_argument("--yaw", choices=("off", "on"), default="off")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -50,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     clock = WallClock()
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
     loop.controller = make_controller(args.controller, loop, args.seed)
-    goal = np.array([*args.goal, 1.0, 0.0, 0.0, 0.0])
+    goal = np.array([*args.goal[:2], args.goal[2] + HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
     try:
         identity, records = loop.mission(args.seconds, goal)
     except FlightError as e:

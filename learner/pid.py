@@ -138,7 +138,7 @@ class PidController:
 
     It reads position, velocity and yaw from the loop's mocap stream buffers rather than from obs[t], so it
     flies in every drone configuration, as the paper's data collection did. With `explore` it chases
-    RandomTargets; otherwise it flies to the goal marker at `hover_height_m` above it. Because what it
+    RandomTargets; otherwise it flies to the goal (the pose to hover at: position and yaw). Because what it
     chooses now is flown one interval later, it aims from the state predicted `lead_s` ahead.
     """
 
@@ -149,14 +149,12 @@ class PidController:
         limits: ControlLimits | None = None,
         explore: ExplorationConfig | None = None,
         seed: int = 0,
-        hover_height_m: float = 1.0,
         lead_s: float = 0.108,
     ) -> None:
         self.buffers = buffers
         self.pid = CascadedPid(gains, limits)
         self.explore = explore
         self.seed = seed
-        self.hover_height_m = hover_height_m
         self.lead_s = lead_s
         self.targets: RandomTargets | None = None
         self.landing_at: np.ndarray | None = None  # set by land(): descend straight down from here
@@ -178,10 +176,7 @@ class PidController:
         if self.targets is not None:
             return self.targets.update(t)
         g = np.asarray(goal, dtype=np.float64)
-        w, x, y, z = g[3:7]
-        return Target(
-            g[:3] + np.array([0.0, 0.0, self.hover_height_m]), math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        )
+        return Target(g[:3].copy(), float(yaw_of(g[3:7])))
 
     def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
         pose, vel = self.buffers["mocap_pose"].latest(), self.buffers["mocap_velocity"].latest()

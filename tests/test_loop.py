@@ -21,8 +21,8 @@ from learner.episode import load_folder, read_index
 from learner.loop import FlightError, LoopConfig, OnboardLoop
 from learner.msp import commands as msp
 
-GOAL = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
-TARGET = np.array([0.0, 0.0, 1.0])
+GOAL = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0])  # hover 1 m over the centre
+TARGET = GOAL[:3]
 
 
 def test_drivers_boot_and_read_through_the_emulated_endpoints():

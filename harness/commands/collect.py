@@ -15,6 +15,7 @@ from harness.flight import fly, random_floor_start
 from learner.control import ControlLimits
 from learner.episode import read_index, save_episode
 from learner.loop import LoopConfig
+from learner.onboard import HOVER_HEIGHT_M
 from learner.recorder import episode_from_flight
 from learner.streams import CONFIGS, STEP_S
 
@@ -43,6 +44,10 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     written, steps, rewards, unsafe = 0, 0, [], 0
     bar = tqdm(total=round(n_episodes * args.episode_seconds / STEP_S), desc=f"collect {args.config}", unit="step")
+
+    def progress(record, window) -> None:  # returning nothing: the flight goes on
+        bar.update(1)
+
     for i in range(n_episodes):
         name = f"{args.config}-s{args.seed}-e{i:04d}"
         if name in existing:  # a resumed collection keeps what it already has
@@ -50,9 +55,9 @@ def run(args: argparse.Namespace) -> int:
             continue
         rng = np.random.default_rng([args.seed, i])
         start = random_floor_start(rng, yaw_enabled)
-        goal = np.array([rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), 0.0, 1.0, 0.0, 0.0, 0.0])
+        goal = np.array([rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
         flight = fly(args.controller, loop_config, start, goal, args.episode_seconds, seed=int(rng.integers(2**31)),
-                     on_step=lambda rec, win: bar.update(1))  # fmt: skip
+                     on_step=progress)  # fmt: skip
         ep = episode_from_flight(name, flight.loop, flight.records, args.seed, yaw_enabled,
                                  {"controller": args.controller, "fc": flight.fc_identity, "episode": i})  # fmt: skip
         save_episode(ep, args.out)

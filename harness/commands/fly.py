@@ -26,6 +26,7 @@ from harness.sim import Start
 from harness.world import World, WorldConfig
 from learner.control import ControlLimits
 from learner.loop import LoopConfig
+from learner.onboard import HOVER_HEIGHT_M
 from learner.streams import CONFIGS
 
 
@@ -48,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seconds {args.seconds!r} must be in (0, 3600]")
     loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"))
     start = Start(position_m=(*args.start, None))
-    goal = np.array([*args.goal, 1.0, 0.0, 0.0, 0.0])
+    goal = np.array([*args.goal[:2], args.goal[2] + HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
     t0 = time.perf_counter()
     if args.realtime:
         summary = fly_realtime(args, loop_config, start, goal)
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         flight = fly(args.controller, loop_config, start, goal, args.seconds, args.seed)
         final, steps, fc = flight.records[-1].position, len(flight.records), flight.fc_identity
     wall = time.perf_counter() - t0
-    target = goal[:3] + np.array([0.0, 0.0, 1.0])
+    target = goal[:3]
     print(f"flight controller  {fc}")
     print(f"mode               {'real time, onboard stack in its own process' if args.realtime else 'lockstep'}")
     print(f"steps flown        {steps} of 72 ms")
@@ -76,7 +77,7 @@ def fly_realtime(args: argparse.Namespace, loop_config: LoopConfig, start: Start
         raise ValueError(f"--realtime flies configurations without LiDAR; {args.config!r} needs the I2C bus")
     pty = PtyPort()
     world = World(WorldConfig(tof_enabled=False), start, seed=args.seed, fc_port=pty)
-    world.set_marker(goal[:3], goal[3:7])
+    world.set_marker(args.goal, goal[3:7])
     with tempfile.TemporaryDirectory(prefix="flyhil-rt-") as tmp:
         devices = Path(tmp) / "devices.toml"
         devices.write_text(f'[fc]\nendpoint = "{pty.path}"\n\n[mocap]\nendpoint = "udp:127.0.0.1:{world.mocap_port}"\n')
