@@ -37,7 +37,7 @@ def loop_rtf(config: str, seconds: float) -> float:
     clock = LockstepClock(world)
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=cfg.uses_tof)
     loop = OnboardLoop(devices, clock, cfg, controller=None)
-    loop.controller = make_controller("pid", loop, seed=1)
+    loop.controller = make_controller("pid", loop.buffers, cfg.limits, seed=1)
     loop.boot()
     loop.arm()
     loop.fly(3.0, GOAL)  # take off

@@ -46,18 +46,21 @@ def fly(
     land: bool = True,
     on_step: Callable[[StepRecord, StepWindow], bool | None] | None = None,
     marker: tuple[float, float, float] | None = None,
+    on_world: Callable[[World], None] | None = None,
 ) -> Flight:
     """Boot, arm, fly `controller` for `seconds` towards `goal` (7,: the pose to hover at), then land under PID
     and disarm. The goal marker the mocap sees lies `marker`, by default HOVER_HEIGHT_M below the goal.
-    `on_step` may return True to end the flight early."""
+    `on_step` may return True to end the flight early; `on_world` is handed the world before the flight."""
     wc = world_config or WorldConfig()
     wc = replace(wc, tof_enabled=loop_config.uses_tof)
     world = World(wc, start, seed=seed)
     world.set_marker(marker or (goal[0], goal[1], goal[2] - HOVER_HEIGHT_M), goal[3:7])
+    if on_world is not None:
+        on_world(world)
     clock = LockstepClock(world)
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    loop.controller = make_controller(controller, loop, seed)
+    loop.controller = make_controller(controller, loop.buffers, loop_config.limits, seed)
     try:
         identity, records = loop.mission(seconds, goal, on_step=on_step, land=land)
     finally:

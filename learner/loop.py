@@ -251,7 +251,12 @@ class OnboardLoop:
                     if safe_mode == "land":
                         chosen[:, 3] = -1.0
                 else:
-                    chosen = np.clip(self.controller.act(obs, np.stack([previous, flying]), goal), -1.0, 1.0)
+                    chosen = np.asarray(self.controller.act(obs, np.stack([previous, flying]), goal), dtype=np.float64)
+                    if chosen.shape != (SUB_ACTIONS, 4) or not np.all(np.isfinite(chosen)):
+                        what = "NaN or inf" if chosen.size and not np.all(np.isfinite(chosen)) else "finite"
+                        raise FlightError(f"the controller returned actions of shape {chosen.shape} ({what}) at "
+                                          f"{t:.3f} s; expected (8, 4) finite numbers")  # fmt: skip
+                    chosen = np.clip(chosen, -1.0, 1.0)
                 position, velocity, yaw = self._truth()
                 rec = StepRecord(t, obs, flying.copy(), np.asarray(goal, dtype=np.float64), position, velocity, yaw,
                                  window.stale, safe_mode, self.armed)  # fmt: skip

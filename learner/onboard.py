@@ -26,11 +26,12 @@ from learner.streams import CONFIGS
 HOVER_HEIGHT_M = 1.0  # the goal is this far above the marker (the scenarios' hover_height_m)
 
 
-def make_controller(spec: str, loop: OnboardLoop, seed: int):
-    """'pid' (fly to the goal), 'explore' (the PID chasing random targets) or a learnt controller's checkpoint."""
+def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int):
+    """'pid' (fly to the goal), 'explore' (the PID chasing random targets) or a learnt controller's checkpoint.
+    The PID reads the loop's stream `buffers`; a learnt controller sees only what the loop hands it."""
     if spec in ("pid", "explore"):
         exploration = ExplorationConfig() if spec == "explore" else None
-        return PidController(loop.buffers, limits=loop.config.limits, explore=exploration, seed=seed)
+        return PidController(buffers, limits=limits, explore=exploration, seed=seed)
     from learner.controller import load_controller
 
     return load_controller(spec, seed=seed)
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     devices = open_devices(load_device_config(args.devices), tof=loop_config.uses_tof)
     clock = WallClock()
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    loop.controller = make_controller(args.controller, loop, args.seed)
+    loop.controller = make_controller(args.controller, loop.buffers, loop_config.limits, args.seed)
     goal = np.array([*args.goal[:2], args.goal[2] + HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
     try:
         identity, records = loop.mission(args.seconds, goal)

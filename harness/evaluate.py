@@ -1,0 +1,164 @@
+"""The scenario runner: every start/goal pair of a scenario file, flown by a controller in every requested drone
+configuration and setting, K times each, in parallel over local processes; deterministic per seed.
+
+Each flight is judged on the sim's ground truth every 72 ms (harness/metrics.py) and ends once its verdict is
+known: the success window and the second after it, or the time limit. A controller that raises or returns
+NaN fails its flight with the reason; the run goes on. Each flight also leaves a rerun recording.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import traceback
+import zlib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from harness.flight import fly
+from harness.metrics import errors, judge
+from harness.recording import FlightRecording
+from harness.scenarios import Scenario, load_scenario
+from harness.sim import Start
+from learner.control import ControlLimits
+from learner.loop import LoopConfig
+
+
+@dataclass(frozen=True)
+class Job:
+    scenario: str
+    setting: str
+    pair: int
+    repeat: int
+    config: str
+    controller: str
+    seed: int
+    time_limit_s: float
+    record_dir: str | None = None
+
+
+@dataclass
+class FlightResult:
+    setting: str
+    config: str
+    controller: str
+    pair: int
+    repeat: int
+    seed: int
+    success: bool = False
+    time_to_success_s: float = math.nan
+    final_position_error_cm: float = math.nan
+    final_yaw_error_deg: float = math.nan
+    hit_wall: bool = False
+    disarmed: bool = False
+    error: str = ""
+    recording: str = ""
+    t_s: list[float] = field(default_factory=list)
+    position_error_m: list[float] = field(default_factory=list)
+    yaw_error_deg: list[float] = field(default_factory=list)
+
+    def row(self) -> dict:
+        """The CSV row: everything but the time series."""
+        d = asdict(self)
+        for key in ("t_s", "position_error_m", "yaw_error_deg"):
+            d.pop(key)
+        return d
+
+
+def job_seed(base: int, setting: str, pair: int, repeat: int) -> int:
+    """Independent of the configuration and controller, so every row flies the same starts and noise."""
+    return zlib.crc32(f"{base}/{setting}/{pair}/{repeat}".encode())
+
+
+def run_job(job: Job) -> FlightResult:
+    scenario = load_scenario(job.scenario)
+    setting = scenario.settings[job.setting]
+    pair = setting.pairs[job.pair]
+    rules = replace(scenario.rules, time_limit_s=job.time_limit_s)
+    rng = np.random.default_rng(job.seed)
+    start_yaw = rng.uniform(-math.pi, math.pi) if setting.yaw else math.radians(pair.start_yaw_deg)
+    goal_position, goal_yaw = scenario.goal(setting, pair)
+    goal = np.array([*goal_position, math.cos(goal_yaw / 2), 0.0, 0.0, math.sin(goal_yaw / 2)])
+    result = FlightResult(job.setting, job.config, job.controller, pair.index, job.repeat, job.seed)
+    loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=setting.yaw))
+    truth: list[tuple[float, tuple, float, float]] = []
+    name = f"{job.setting}-{job.config}-pair{pair.index}-r{job.repeat}"
+    recording = FlightRecording(name, success_radius_m=rules.success_radius_m) if job.record_dir else None
+    state = {"world": None, "t0": None}
+
+    def on_step(record, window) -> bool:
+        world = state["world"]
+        s = world.sim.state()
+        t0 = state["t0"] = record.t_s if state["t0"] is None else state["t0"]
+        truth.append((record.t_s - t0, s.position_m, s.rpy_rad[2], s.wall_force_n))
+        if recording is not None:
+            recording.log_step(record.t_s - t0, s, record, world.ring, goal, window)
+        t = np.array([x[0] for x in truth])
+        outcome = judge(t, np.array([x[1] for x in truth]), np.array([x[2] for x in truth]), goal_position, goal_yaw,
+                        rules, setting.yaw)  # fmt: skip
+        return outcome.success and outcome.done_at_s <= t[-1] + 1e-9
+
+    try:
+        fly(job.controller, loop_config, Start(position_m=(*pair.start, None), rpy_rad=(0.0, 0.0, start_yaw)), goal,
+            rules.time_limit_s, job.seed, on_step=on_step, land=False, marker=pair.marker,
+            on_world=lambda world: state.__setitem__("world", world))  # fmt: skip
+    except Exception as e:  # a controller that raises fails its own flight, never the run
+        result.error = f"{type(e).__name__}: {e}".splitlines()[0][:300]
+        if not isinstance(e, (ValueError, RuntimeError, FloatingPointError)):
+            result.error += " | " + traceback.format_exc().splitlines()[-2].strip()[:200]
+    if truth:
+        t = np.array([x[0] for x in truth])
+        pos, yaw = np.array([x[1] for x in truth]), np.array([x[2] for x in truth])
+        outcome = judge(t, pos, yaw, goal_position, goal_yaw, rules, setting.yaw)
+        pos_err, yaw_err = errors(pos, yaw, np.array(goal_position), goal_yaw)
+        result.success = outcome.success and not result.error
+        result.time_to_success_s = outcome.time_to_success_s
+        result.final_position_error_cm = outcome.final_position_error_cm
+        result.final_yaw_error_deg = outcome.final_yaw_error_deg
+        result.hit_wall = bool(max(x[3] for x in truth) > 1.0)
+        result.t_s, result.position_error_m = t.tolist(), pos_err.tolist()
+        result.yaw_error_deg = np.degrees(yaw_err).tolist()
+    world = state["world"]
+    if world is not None:
+        result.disarmed = not world.board.fc.armed
+    if recording is not None:
+        path = Path(job.record_dir) / f"{name}.rrd"
+        recording.save(path)
+        result.recording = str(path)
+    return result
+
+
+def plan(sc: Scenario, settings: list[str], configs: list[str], controller: str, repeat: int, seed: int,
+         record_dir: str | None) -> list[Job]:  # fmt: skip
+    unknown = [s for s in settings if s not in sc.settings]
+    if unknown:
+        raise ValueError(f"{sc.path}: no setting(s) {unknown}; it has {sorted(sc.settings)}")
+    return [
+        Job(
+            str(sc.path), s, p.index, r, c, controller, job_seed(seed, s, p.index, r), sc.rules.time_limit_s, record_dir
+        )
+        for s in settings
+        for c in configs
+        for p in sc.settings[s].pairs
+        for r in range(repeat)
+    ]
+
+
+def run_all(jobs: list[Job], workers: int) -> list[FlightResult]:
+    """Flies the jobs over `workers` processes (1: in this process) with a progress bar; results in job order."""
+    results: list[FlightResult | None] = [None] * len(jobs)
+    with tqdm(total=len(jobs), desc="flights", unit="flight") as bar:
+        if workers <= 1:
+            for i, job in enumerate(jobs):
+                results[i] = run_job(job)
+                bar.update(1)
+        else:
+            ctx = multiprocessing.get_context("spawn")  # JSBSim and sockets do not survive a fork well
+            with ctx.Pool(workers) as pool:
+                for i, res in enumerate(pool.imap(run_job, jobs)):
+                    results[i] = res
+                    bar.update(1)
+    return results
