@@ -107,8 +107,9 @@ def run_job(job: Job) -> FlightResult:
             on_world=lambda world: state.__setitem__("world", world))  # fmt: skip
     except Exception as e:  # a controller that raises fails its own flight, never the run
         result.error = f"{type(e).__name__}: {e}".splitlines()[0][:300]
-        if not isinstance(e, (ValueError, RuntimeError, FloatingPointError)):
-            result.error += " | " + traceback.format_exc().splitlines()[-2].strip()[:200]
+        if not isinstance(e, (ValueError, RuntimeError, FloatingPointError)):  # a bug: say where
+            where = traceback.extract_tb(e.__traceback__)[-1]
+            result.error += f" (at {Path(where.filename).name}:{where.lineno} in {where.name})"
     if truth:
         t = np.array([x[0] for x in truth])
         pos, yaw = np.array([x[1] for x in truth]), np.array([x[2] for x in truth])

@@ -11,8 +11,10 @@ this program in a separate process, with a device config that points at its pty 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -27,11 +29,16 @@ HOVER_HEIGHT_M = 1.0  # the goal is this far above the marker (the scenarios' ho
 
 
 def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int):
-    """'pid' (fly to the goal), 'explore' (the PID chasing random targets) or a learnt controller's checkpoint.
-    The PID reads the loop's stream `buffers`; a learnt controller sees only what the loop hands it."""
+    """The controller for the loop's slot (learner.controller.Controller), from its spec:
+    'pid' (fly to the goal), 'explore' (the PID chasing random targets), 'package.module:Class' (any class
+    with the Controller methods, built without arguments) or the path of a learnt controller's checkpoint.
+    The PID reads the loop's stream `buffers`; every other controller sees only what the loop hands it."""
     if spec in ("pid", "explore"):
         exploration = ExplorationConfig() if spec == "explore" else None
         return PidController(buffers, limits=limits, explore=exploration, seed=seed)
+    if ":" in spec and not Path(spec).exists():
+        module, _, name = spec.partition(":")
+        return getattr(importlib.import_module(module), name)()
     from learner.controller import load_controller
 
     return load_controller(spec, seed=seed)
