@@ -61,6 +61,7 @@ class LossWeights:
     kl_h: float = 1.0
     reward: float = 1.0
     base_l1: float = 1e-3  # L1 on the base matrices A^(i), B^(i) (the reference code's value)
+    free_nats: float = 0.0  # per step, for kl_z and kl_s each: a batch-mean KL below this is not penalised
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -109,15 +110,16 @@ def mlp(n_in: int, n_out: int, hidden: tuple[int, ...], act: type[nn.Module] = n
 
 
 class GaussianMLP(nn.Module):
-    """x -> (mean, var) of a diagonal Gaussian over `n_out` dimensions."""
+    """x -> (mean, var) of a diagonal Gaussian over `n_out` dimensions; the variance starts near `init_var`."""
 
-    def __init__(self, n_in: int, n_out: int, hidden: tuple[int, ...]):
+    def __init__(self, n_in: int, n_out: int, hidden: tuple[int, ...], init_var: float = 0.7):
         super().__init__()
         self.net = mlp(n_in, 2 * n_out, hidden)
+        self.var_shift = math.log(math.expm1(init_var))  # inverse softplus: softplus(raw + shift) ~ init_var
 
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
         mean, raw = self.net(x).chunk(2, dim=-1)
-        return mean, bounded_var(raw)
+        return mean, bounded_var(raw + self.var_shift)
 
 
 class Filter(nn.Module):
@@ -128,7 +130,10 @@ class Filter(nn.Module):
         super().__init__()
         self.cfg, self.obs_dim, self.act_dim = cfg, obs_dim, act_dim
         nz, ns, m = cfg.z_dim, cfg.s_dim, cfg.bases
-        self.meas = GaussianMLP(obs_dim, nz + ns, cfg.hidden)  # q_meas(z_t | x_t) and q_meas(s_t | x_t)
+        # q_meas(z_t | x_t) and q_meas(s_t | x_t). Their variance starts as small as the transition's (C below):
+        # a measurement that starts 30 times vaguer than the prior is ignored by the fusion, and the filter then
+        # takes thousands of updates to learn to listen (posterior stuck on the prior, tiny KL).
+        self.meas = GaussianMLP(obs_dim, nz + ns, cfg.hidden, init_var=0.02)
         self.s_trans = GaussianMLP(ns + nz + act_dim, ns, cfg.hidden)  # g(s_{t-1}, z_{t-1}, u_{t-1})
         self.alpha = nn.Linear(ns, m)  # alpha_t = sigmoid(W s_t + b)
         self.A = nn.Parameter(torch.randn(m, nz, nz) / (m * nz))
@@ -226,7 +231,7 @@ class VLD(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.filter = Filter(cfg, obs_dim, act_dim)
-        self.decoder = GaussianMLP(cfg.z_dim, obs_dim, cfg.hidden)
+        self.decoder = GaussianMLP(cfg.z_dim, obs_dim, cfg.hidden, init_var=0.1)  # data live in [-1, 1]
         self.reward = GaussianMLP(cfg.z_dim + act_dim + goal_dim, 1, cfg.hidden)
 
     def reward_mean(self, z: Tensor, a: Tensor, goal: Tensor) -> Tensor:
@@ -244,17 +249,20 @@ def model_loss(
     out = model.filter.run(x, u)
     per_window = {
         "reconstruction": gaussian_nll(x, *model.decoder(out["z"])).sum((1, 2)),
-        "kl_z": kl_normal(*out["z_post"], *out["z_prior"]).sum((1, 2)),
-        "kl_s": kl_normal(*out["s_post"], *out["s_prior"]).sum((1, 2)),
         "kl_h": kl_normal(*out["h"], torch.zeros_like(out["h"][0]), torch.ones_like(out["h"][1])).sum(-1),
     }
     r_mean, r_var = model.reward(torch.cat([out["z"].detach(), batch["a"], batch["goal"]], dim=-1))
     per_window["reward"] = gaussian_nll(batch["r"], r_mean.squeeze(-1), r_var.squeeze(-1)).sum(1)
     terms = {k: v.mean() / steps for k, v in per_window.items()}
+    penalised = {}
+    for name in ("z", "s"):
+        kl_step = kl_normal(*out[f"{name}_post"], *out[f"{name}_prior"]).sum(-1).mean(0)  # (T-1,)
+        terms[f"kl_{name}"] = kl_step.sum() / steps
+        penalised[name] = kl_step.clamp(min=weights.free_nats).sum() / steps
     terms["base_l1"] = model.filter.A.abs().sum() + model.filter.B.abs().sum()
     loss = (
         weights.reconstruction * terms["reconstruction"]
-        + kl_scale * (weights.kl_z * terms["kl_z"] + weights.kl_s * terms["kl_s"] + weights.kl_h * terms["kl_h"])
+        + kl_scale * (weights.kl_z * penalised["z"] + weights.kl_s * penalised["s"] + weights.kl_h * terms["kl_h"])
         + weights.reward * terms["reward"]
         + weights.base_l1 * terms["base_l1"]
     )

@@ -13,6 +13,16 @@ from hypothesis import strategies as st
 
 from learner.vld import VLD, Filter, LossWeights, VLDConfig, fuse, gaussian_nll, kl_normal, model_loss
 
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny models run several times faster on one thread than on two (per-op threading overhead dominates)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 means = st.floats(-1e3, 1e3, allow_nan=False)
 variances = st.floats(1e-4, 1e4, allow_nan=False)
 pairs = st.tuples(means, variances, means, variances)
@@ -155,3 +165,20 @@ def test_the_learnt_filter_approaches_the_kalman_filter():
     v = kf[..., 1].reshape(-1)
     coef, *_ = np.linalg.lstsq(z, v, rcond=None)
     assert 1 - np.mean((z @ coef - v) ** 2) / np.var(v) > 0.8
+
+
+def test_free_nats_stop_penalising_a_kl_below_them():
+    torch.manual_seed(0)
+    model = VLD(TINY, obs_dim=2, act_dim=1, goal_dim=1)
+    batch = {"x": torch.randn(4, 6, 2), "u": torch.randn(4, 6, 1), "a": torch.zeros(4, 6, 1),
+             "goal": torch.zeros(4, 6, 1), "r": torch.zeros(4, 6)}  # fmt: skip
+    losses = {}
+    for w in (0.0, 1.0, 5.0):
+        weights = LossWeights(kl_z=w, kl_s=w, free_nats=1e3)
+        torch.manual_seed(1)
+        losses[w], metrics = model_loss(model, batch, weights, kl_scale=1.0)
+    # Every per-step KL sits far below 1000 free nats: the KL weights only add a constant, 1000 nats a step.
+    assert 0 < metrics["kl_z"] < 1e3
+    per_unit = 2 * 1e3 * 5 / 6  # (kl_z + kl_s) x 5 transitions / 6 steps
+    torch.testing.assert_close(losses[1.0] - losses[0.0], torch.tensor(per_unit))
+    torch.testing.assert_close(losses[5.0] - losses[0.0], torch.tensor(5 * per_unit))

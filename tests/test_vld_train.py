@@ -18,6 +18,15 @@ from learner.synthetic import flight, flights
 from learner.train import TrainingDiverged, load_config, train
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny models run several times faster on one thread than on two (per-op threading overhead dominates)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture
 def data(tmp_path):
     folder = tmp_path / "data"
