@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -20,6 +21,7 @@ from learner.drivers.msp_client import MspClient
 from learner.episode import load_folder, read_index
 from learner.loop import FlightError, LoopConfig, OnboardLoop
 from learner.msp import commands as msp
+from learner.pid import PidController
 
 GOAL = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0])  # hover 1 m over the centre
 TARGET = GOAL[:3]
@@ -69,6 +71,23 @@ def test_a_missing_emulated_device_is_named():
         DeviceConfig(tof=type(DeviceConfig().tof)(bus="/dev/i2c-1"))
 
 
+@contextlib.contextmanager
+def armed_loop(controller=None):
+    """A world with the drone on the floor at the centre, and the onboard loop booted and armed on it.
+    Without a controller, the PID flies."""
+    world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
+    devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
+    loop = OnboardLoop(devices, LockstepClock(world), LoopConfig(), controller)
+    loop.controller = controller or PidController(loop.buffers)
+    loop.boot()
+    loop.arm()
+    try:
+        yield world, loop
+    finally:
+        devices.mocap.close()
+        world.close()
+
+
 @pytest.fixture(scope="module")
 def pid_flight():
     return fly("pid", LoopConfig(), Start(position_m=(0.5, -0.5, None)), GOAL, 12.0, seed=3)
@@ -111,12 +130,8 @@ class OneRollStep:
 
 
 def test_alignment_an_action_chosen_at_t_is_flown_in_t_plus_1_and_seen_in_obs_t_plus_2():
-    world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
-    devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
-    loop = OnboardLoop(devices, LockstepClock(world), LoopConfig(), OneRollStep(n=10))
-    loop.boot()
-    loop.arm()
-    records = loop.fly(2.0, GOAL)
+    with armed_loop(OneRollStep(n=10)) as (_, loop):
+        records = loop.fly(2.0, GOAL)
     rolls = [float(np.abs(r.actions[:, 0]).max()) for r in records]
     # Chosen at step 10, flown (recorded as actions[t]) at step 11 and nowhere else.
     assert [i for i, v in enumerate(rolls) if v > 0] == [11]
@@ -127,47 +142,27 @@ def test_alignment_an_action_chosen_at_t_is_flown_in_t_plus_1_and_seen_in_obs_t_
     roll_col = loop.pre.slices["imu_attitude"][0]
     obs_roll = [float(np.abs(r.obs[roll_col : roll_col + 24 : 3]).max()) for r in records]
     assert obs_roll[11] < 0.1 / 180 and obs_roll[12] > 0.8 / 180  # degrees, normalised by 180
-    devices.mocap.close()
-    world.close()
 
 
 def test_mocap_dropout_is_flagged_then_hovers_then_lands():
-    world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
-    devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
-    from learner.pid import PidController
-
-    loop = OnboardLoop(devices, LockstepClock(world), LoopConfig(), controller=None)
-    loop.controller = PidController(loop.buffers)
-    loop.boot()
-    loop.arm()
-    loop.fly(6.0, GOAL)  # up and hovering
-    world.mocap._send = lambda data: None  # the tracker's WiFi relay goes quiet
-    records = loop.fly(6.0, GOAL)
-    modes = [r.safe_mode for r in records]
-    assert "mocap_pose" in records[2].stale
-    assert "hover" in modes and modes[-1] == "land"
-    assert world.sim.state().position_m[2] < 0.2  # it came down instead of flying blind
-    devices.mocap.close()
-    world.close()
+    with armed_loop() as (world, loop):
+        loop.fly(6.0, GOAL)  # up and hovering
+        world.mocap._send = lambda data: None  # the tracker's WiFi relay goes quiet
+        records = loop.fly(6.0, GOAL)
+        modes = [r.safe_mode for r in records]
+        assert "mocap_pose" in records[2].stale
+        assert "hover" in modes and modes[-1] == "land"
+        assert world.sim.state().position_m[2] < 0.2  # it came down instead of flying blind
 
 
 def test_a_dead_fc_link_ends_the_flight_naming_it():
-    world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
-    devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
-    from learner.pid import PidController
-
-    loop = OnboardLoop(devices, LockstepClock(world), LoopConfig(), controller=None)
-    loop.controller = PidController(loop.buffers)
-    loop.boot()
-    loop.arm()
-    world.board.fc.port = None  # the UART wire comes off
-    with pytest.raises(FlightError, match="flight controller stopped answering"):
-        loop.fly(3.0, GOAL)
-    devices.mocap.close()
-    world.close()
+    with armed_loop() as (world, loop):
+        world.board.fc.port = None  # the UART wire comes off
+        with pytest.raises(FlightError, match="flight controller stopped answering"):
+            loop.fly(3.0, GOAL)
 
 
-def test_garbage_on_the_link_is_dropped_and_the_flight_goes_on(pid_flight):
+def test_garbage_on_the_link_is_dropped_and_the_flight_goes_on():
     world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
     client = MspClient(devices.fc)
