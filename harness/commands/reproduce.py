@@ -1,0 +1,118 @@
+"""`flyhil reproduce`: the paper's Algorithm "Model-based Actor-Critic" end to end, for one row of its table.
+
+Stages, each resumable after an interruption (a finished stage is skipped; collection and training resume
+where they stopped):
+  1. collect  `--pid-minutes` of PID exploration flight (the paper: about 10 minutes);
+  2. train    the model, then the controller, on everything recorded so far;
+  3. rounds   collect more flight with the learnt controller and train again, until `--total-minutes`
+              (the paper: about 30 minutes, some 25,000 model steps);
+  4. evaluate the final controller and the PID baseline on the scenario file, and write the report.
+The final controller's onboard parts are copied to DIR/models/<config>-yaw-<off|on>.pt. DIR/stages.json
+records each stage's wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from harness.collection import collect
+from harness.evaluate import plan, run_all
+from harness.report import write_report
+from harness.scenarios import load_scenario
+from learner.streams import CONFIGS
+from learner.train import PRESETS, load_config, train
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reproduce", help="collect, train, collect more, evaluate: one row of the paper",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--config", choices=sorted(CONFIGS), default="mocapvel")
+    p.add_argument("--yaw", choices=("off", "on"), default="off")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--pid-minutes", type=float, default=10.0)
+    p.add_argument("--total-minutes", type=float, default=30.0)
+    p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one recorded episode")
+    p.add_argument("--rounds", type=int, default=2, help="learnt-controller collection rounds after the first")
+    p.add_argument("--iterations", type=int, help="training iterations per round (default: the preset's)")
+    p.add_argument("--train-config", help="a training preset or TOML file (default: the drone configuration's)")
+    p.add_argument("--scenarios", default="scenarios/fly_to_marker.toml")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.set_defaults(func=run)
+
+
+class Stages:
+    """DIR/stages.json: which stages are done and how long each took, rewritten atomically."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.done: dict[str, float] = json.loads(path.read_text()) if path.exists() else {}
+
+    def run(self, name: str, work) -> None:
+        if name in self.done:
+            print(f"[{name}] done earlier ({self.done[name]:.0f} s), skipped")
+            return
+        print(f"[{name}] ...", flush=True)
+        t0 = time.perf_counter()
+        work()
+        self.done[name] = time.perf_counter() - t0
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.done, indent=1))
+        os.replace(tmp, self.path)
+        print(f"[{name}] {self.done[name]:.0f} s", flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 0 < args.pid_minutes <= args.total_minutes:
+        raise ValueError(f"--pid-minutes {args.pid_minutes} must be in (0, --total-minutes {args.total_minutes}]")
+    train_preset = args.train_config or (args.config if args.config in PRESETS else "mocapvel")
+    overrides = {"seed": args.seed} | ({"iterations": args.iterations} if args.iterations else {})
+    load_config(train_preset, overrides)  # a bad config fails now, not after the first collection
+    scenario = load_scenario(args.scenarios)
+    setting = f"yaw_{args.yaw}"
+    if setting not in scenario.settings:
+        raise ValueError(f"{scenario.path} has no setting {setting!r}")
+    out, data = args.out, args.out / "data"
+    out.mkdir(parents=True, exist_ok=True)
+    stages = Stages(out / "stages.json")
+    yaw = args.yaw == "on"
+
+    def collect_with(controller: str, minutes: float, prefix: str):
+        return lambda: collect(data, args.config, minutes, controller, args.seed, args.episode_seconds, yaw, prefix)
+
+    stages.run("collect_pid", collect_with("explore", args.pid_minutes, "pid"))
+    per_round = (args.total_minutes - args.pid_minutes) / max(args.rounds, 1)
+    controller = None
+    for r in range(args.rounds + 1):
+        run_dir = out / f"train_r{r}"
+        stages.run(f"train_r{r}", lambda run_dir=run_dir: train(load_config(train_preset, overrides), data, run_dir))
+        controller = run_dir / "controller.pt"
+        if r < args.rounds and per_round > 0:
+            stages.run(f"collect_r{r + 1}", collect_with(str(controller), per_round, f"policy{r + 1}"))
+    model = out / "models" / f"{args.config}-yaw-{args.yaw}.pt"
+    model.parent.mkdir(exist_ok=True)
+    shutil.copyfile(controller, model)
+
+    def evaluate() -> None:
+        for name, spec in (("learnt", str(model)), ("pid", "pid")):
+            jobs = plan(
+                scenario, [setting], [args.config], spec, 1, args.seed, str(out / f"eval_{name}" / "recordings")
+            )
+            t0 = time.perf_counter()
+            results = run_all(jobs, args.workers)
+            command = "flyhil " + shlex.join(sys.argv[1:])
+            write_report(out / f"eval_{name}", results, scenario, [setting], [args.config], spec, command,
+                         time.perf_counter() - t0)  # fmt: skip
+
+    stages.run("evaluate", evaluate)
+    print(f"controller         {model}")
+    print(f"reports            {out / 'eval_learnt' / 'report.md'} (learnt), {out / 'eval_pid' / 'report.md'} (PID)")
+    print("stage wall times   " + ", ".join(f"{k} {v:.0f} s" for k, v in stages.done.items()))
+    return 0
