@@ -51,6 +51,10 @@ def collect(
     loop_config = LoopConfig(config=config, limits=ControlLimits(yaw_enabled=yaw_enabled))
     n_episodes = math.ceil(minutes * 60 / episode_seconds)
     existing = read_index(out)
+    others = sorted({e["config"] for e in existing.values()} - {config})
+    if others:
+        raise ValueError(f"{out} holds episodes of configuration(s) {others}; a folder holds one configuration, "
+                         f"so {config!r} needs another folder")  # fmt: skip
     t0 = time.perf_counter()
     written, steps, rewards, degraded = 0, 0, [], 0
     bar = tqdm(total=round(n_episodes * episode_seconds / STEP_S), desc=f"collect {prefix}", unit="step")

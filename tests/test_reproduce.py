@@ -1,0 +1,54 @@
+"""A CI-sized smoke run of the whole pipeline: the stages hand over real data (not: the drone flies well)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from harness.collection import collect
+from learner.episode import load_folder
+
+ONE_PAIR = """
+time_limit_s = 6.0
+[settings.yaw_off]
+yaw = false
+[[settings.yaw_off.pairs]]
+start = [0.3, -0.3]
+start_yaw_deg = 0
+marker = [0.0, 0.0, 0.0]
+"""
+
+
+def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp_path):
+    scenario = tmp_path / "one.toml"
+    scenario.write_text(ONE_PAIR)
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "harness.cli", "reproduce", "--out", str(out), "--pid-minutes", "0.4",
+           "--total-minutes", "0.8", "--rounds", "1", "--iterations", "30", "--train-config", "tiny",
+           "--episode-seconds", "12", "--scenarios", str(scenario), "--workers", "1"]  # fmt: skip
+    first = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr[-2000:]
+    episodes = load_folder(out / "data")
+    names = {e.name.split("-")[0] for e in episodes}
+    assert names == {"pid", "policy1"}  # the learnt controller flew the second round
+    policy = [e for e in episodes if e.name.startswith("policy1")]
+    assert all(e.meta["controller"].endswith("train_r0/controller.pt") for e in policy)
+    for r in (0, 1):
+        log = [json.loads(line) for line in (out / f"train_r{r}" / "train_log.jsonl").read_text().splitlines()]
+        assert log and log[-1]["iteration"] == 30
+    assert (out / "models" / "mocapvel-yaw-off.pt").stat().st_size > 1000
+    for name in ("eval_learnt", "eval_pid"):
+        assert "| MocapVel |" in (out / name / "report.md").read_text()
+    stages = json.loads((out / "stages.json").read_text())
+    assert list(stages) == ["collect_pid", "train_r0", "collect_r1", "train_r1", "evaluate"]
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and again.stdout.count("done earlier") == 5  # nothing is redone
+
+
+def test_a_data_folder_never_mixes_configurations(tmp_path):
+    collect(tmp_path, "mocapvel", 0.1, episode_seconds=6.0)
+    with pytest.raises(ValueError, match=r"configuration\(s\) \['mocapvel'\]"):
+        collect(tmp_path, "mocap", 0.1, episode_seconds=6.0)
