@@ -11,7 +11,7 @@ import torch
 
 import learner.train as train_mod
 from learner.controller import load_controller
-from learner.data import DataConfig, Windows, goal_yaw
+from learner.data import DataConfig, Windows, goal_yaw, split_episodes
 from learner.episode import EpisodeError, save_episode
 from learner.reward import reward
 from learner.synthetic import flight, flights
@@ -146,3 +146,17 @@ def test_flyhil_train_writes_checkpoints_log_and_figure(data, tmp_path, capsys):
     assert "imagined_return" in lines[-1]
     assert (out / "model_predictions.png").stat().st_size > 10_000
     assert (out / "checkpoint.pt").is_file() and (out / "controller.pt").is_file()
+
+
+@pytest.mark.slow
+def test_training_on_synthetic_flights_learns_to_predict(tmp_path):
+    """End to end at the mocapvel sizes: held-out 1-step predictions end far better than the data's spread."""
+    folder = tmp_path / "data"
+    for ep in flights(6, steps=400, seed=50):
+        save_episode(ep, folder)
+    cfg = load_config("mocapvel", {"iterations": 400, "model_lr": 3e-3, "agent_start": 300, "eval_every": 400})
+    metrics = train(cfg, folder, tmp_path / "run", progress=False)
+    _, held_out = split_episodes(flights(6, steps=400, seed=50), cfg.data.val_fraction, cfg.seed)
+    spread = float(np.var(np.concatenate(Windows(held_out, cfg.data).x), axis=0).mean())
+    assert metrics["pred_1step_mse"] < 0.25 * spread, (metrics["pred_1step_mse"], spread)
+    assert np.isfinite(metrics["imagined_return"]) and np.isfinite(metrics["value_loss"])
