@@ -89,9 +89,13 @@ def apply_betaflight_rates(rc_command_f: float, rc_rate: int, rc_expo: int, supe
     if rate > 2.0:
         rate += 14.54 * (rate - 2.0)
     angle_rate = 200.0 * rate * x
+    # Clamps spelt as min(max()) evaluates them (see _pid_and_mix): this runs at 2 kHz while RC interpolates.
     if super_rate:
-        angle_rate *= 1.0 / min(max(1.0 - ax * super_rate / 100.0, 0.01), 1.0)
-    return min(max(angle_rate, -1998.0), 1998.0)
+        factor = 1.0 - ax * super_rate / 100.0
+        factor = 0.01 if factor < 0.01 else factor
+        angle_rate *= 1.0 / (1.0 if factor > 1.0 else factor)
+    angle_rate = -1998.0 if angle_rate < -1998.0 else angle_rate
+    return 1998.0 if angle_rate > 1998.0 else angle_rate
 
 
 @dataclass(frozen=True)
@@ -310,8 +314,7 @@ class FlightController:
         """accUpdate at 1 kHz: raw read, 10 Hz biquad, calibration, zero offset, accumulate for the attitude."""
         raw = self._unpack3(bytes(self._spi.xfer2(self._acc_tx)), 1)
         adc = self.acc_adc
-        for i in range(3):
-            f = self._acc_biquad[i]
+        for i, f in enumerate(self._acc_biquad):
             x = raw[i]
             y = f[0] * x + f[1] * f[5] + f[2] * f[6] - f[3] * f[7] - f[4] * f[8]
             f[6], f[5], f[8], f[7] = f[5], x, f[7], y
@@ -329,9 +332,11 @@ class FlightController:
             return
         z = self.acc_zero
         s = self._acc_sum
-        for i in range(3):
-            adc[i] -= z[i]
-            s[i] += adc[i]
+        x, y, w = adc[0] - z[0], adc[1] - z[1], adc[2] - z[2]
+        adc[0], adc[1], adc[2] = x, y, w
+        s[0] += x
+        s[1] += y
+        s[2] += w
         s[3] += 1
 
     @property
@@ -388,9 +393,11 @@ class FlightController:
         ]
         k = 1800.0 / math.pi
         yaw = round(-math.atan2(r[1][0], r[0][0]) * k)
+        sin_pitch = -r[2][0]
+        sin_pitch = sin_pitch if sin_pitch < 1.0 else 1.0  # max(-1.0, min(1.0, x)) as the builtins do it
         self.attitude = [
             round(math.atan2(r[2][1], r[2][2]) * k),
-            round((0.5 * math.pi - math.acos(max(-1.0, min(1.0, -r[2][0])))) * k),
+            round((0.5 * math.pi - math.acos(sin_pitch if sin_pitch > -1.0 else -1.0)) * k),
             yaw + 3600 if yaw < 0 else yaw,
         ]
         self.small_angle = r[2][2] > self._small_angle_cos_z
@@ -760,17 +767,23 @@ class FlightController:
         return self._pid_and_mix()
 
     def _pid_and_mix(self) -> tuple[float, float, float, float]:
-        """pidController then mixTable. Written for speed: it runs 2000 times per simulated second."""
+        """pidController then mixTable. Written for speed: it runs 2000 times per simulated second.
+
+        Clamps are written as conditionals, not min(max()): the builtins cost ten times as much here. Each is
+        spelt as min and max evaluate (max(x, lo) is `lo if lo > x else x`), so NaN and ties come out the same.
+        """
         c = self.config
         dt = self._dt
         throttle_cmd = self.rc_command[THROTTLE]
         tpa = 1.0
         if throttle_cmd > c.tpa_breakpoint:
             span = PWM_RANGE_MAX - c.tpa_breakpoint
-            tpa = 1.0 - min(throttle_cmd - c.tpa_breakpoint, span) / span * (c.tpa_rate / 100.0)
-        dyn_ci = (1.0 - self.motor_mix_range) * self._iterm_windup_point_inv
+            over = throttle_cmd - c.tpa_breakpoint
+            tpa = 1.0 - (span if span < over else over) / span * (c.tpa_rate / 100.0)
+        mix_range = self.motor_mix_range
+        dyn_ci = (1.0 - mix_range) * self._iterm_windup_point_inv
         dyn_ci = dt if dyn_ci > 1.0 else dyn_ci * dt
-        saturated = self.motor_mix_range >= 1.0
+        saturated = mix_range >= 1.0
         level = self.angle_mode or self.horizon_mode
         sp = self.setpoint_rate
         if level:
@@ -778,13 +791,22 @@ class FlightController:
             limit = c.level_limit
             att = self.attitude
             defl = self.rc_deflection
-            gain = self._level_gain if self.angle_mode else self._horizon_gain
-            base = (0.0, 0.0) if self.angle_mode else (sp[ROLL], sp[PITCH])
-            trims = (c.acc_trim[1], c.acc_trim[0])
-            setpoints = [
-                base[a] + (min(max(limit * defl[a], -limit), limit) - (att[a] - trims[a]) / 10.0) * gain for a in (0, 1)
-            ]
-            setpoints.append(sp[YAW])
+            trim_pitch, trim_roll = c.acc_trim
+            if self.angle_mode:
+                gain, base_roll, base_pitch = self._level_gain, 0.0, 0.0
+            else:
+                gain, base_roll, base_pitch = self._horizon_gain, sp[ROLL], sp[PITCH]
+            a = limit * defl[ROLL]
+            a = -limit if -limit > a else a
+            a = limit if limit < a else a
+            b = limit * defl[PITCH]
+            b = -limit if -limit > b else b
+            b = limit if limit < b else b
+            setpoints = (
+                base_roll + (a - (att[ROLL] - trim_roll) / 10.0) * gain,
+                base_pitch + (b - (att[PITCH] - trim_pitch) / 10.0) * gain,
+                sp[YAW],
+            )
         else:
             setpoints = sp
         gf = self.gyro_adcf
@@ -817,15 +839,29 @@ class FlightController:
             pid_sum[axis] = total
 
         lim, lim_yaw = c.pidsum_limit, c.pidsum_limit_yaw
-        roll = min(max(pid_sum[ROLL], -lim), lim) / 1000.0
-        pitch = min(max(pid_sum[PITCH], -lim), lim) / 1000.0
-        yaw = -min(max(pid_sum[YAW], -lim_yaw), lim_yaw) / 1000.0  # yaw_motors_reversed off: props in
+        roll, pitch, yaw = pid_sum
+        roll = -lim if -lim > roll else roll
+        roll = (lim if lim < roll else roll) / 1000.0
+        pitch = -lim if -lim > pitch else pitch
+        pitch = (lim if lim < pitch else pitch) / 1000.0
+        yaw = -lim_yaw if -lim_yaw > yaw else yaw
+        yaw = -(lim_yaw if lim_yaw < yaw else yaw) / 1000.0  # yaw_motors_reversed off: props in
         throttle = (throttle_cmd - c.mincheck) / (PWM_RANGE_MAX - c.mincheck)
         throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
-        throttle = min(throttle, self._throttle_limit) if self._throttle_clip else throttle * self._throttle_limit
+        if self._throttle_clip:
+            throttle = self._throttle_limit if self._throttle_limit < throttle else throttle
+        else:
+            throttle *= self._throttle_limit
         # QUAD X rows of MIXER_QUADX, written out.
         m1, m2, m3, m4 = -roll + pitch - yaw, -roll - pitch + yaw, roll + pitch + yaw, roll - pitch - yaw
-        mix_max, mix_min = max(m1, m2, m3, m4), min(m1, m2, m3, m4)
+        mix_max = m1
+        mix_max = m2 if m2 > mix_max else mix_max
+        mix_max = m3 if m3 > mix_max else mix_max
+        mix_max = m4 if m4 > mix_max else mix_max
+        mix_min = m1
+        mix_min = m2 if m2 < mix_min else mix_min
+        mix_min = m3 if m3 < mix_min else mix_min
+        mix_min = m4 if m4 < mix_min else mix_min
         mix_range = mix_max - mix_min
         self.motor_mix_range = mix_range
         if mix_range > 1.0:
@@ -833,13 +869,18 @@ class FlightController:
             if c.airmode:
                 throttle = 0.5
         elif c.airmode or throttle > 0.5:
-            throttle = min(max(throttle, -mix_min), 1.0 - mix_max)
+            throttle = -mix_min if -mix_min > throttle else throttle
+            throttle = 1.0 - mix_max if 1.0 - mix_max < throttle else throttle
         if not self.armed:
             self.motor = [self.disarm_motor_output] * 4
             return (0.0, 0.0, 0.0, 0.0)
         low, high = self.motor_output_low, self.motor_output_high
         out_range = high - low
-        motor = [min(max(low + out_range * (m + throttle), low), high) for m in (m1, m2, m3, m4)]
+        motor = []
+        for m in (m1, m2, m3, m4):
+            v = low + out_range * (m + throttle)
+            v = low if low > v else v
+            motor.append(high if high < v else v)
         self.motor = motor
         cmd = self.motor_command
         return (cmd(motor[0]), cmd(motor[1]), cmd(motor[2]), cmd(motor[3]))

@@ -35,6 +35,8 @@ class _TimedQueue:
 
     def receive(self, now_s: float) -> bytes:
         q = self._q
+        if not q or q[0][0] > now_s:  # the FC polls at 1 kHz; most polls find nothing arrived
+            return b""
         out = bytearray()
         while q and q[0][0] <= now_s:
             out.append(q.popleft()[1])

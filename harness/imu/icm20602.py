@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,7 +61,7 @@ ACCEL_DLPF_BYPASS_HZ = 1046.0  # ACCEL_CONFIG2 bit3 (ACCEL_FCHOICE_B)
 STANDARD_GRAVITY = 9.80665
 _RESET_VALUES = {PWR_MGMT_1: 0x41, WHO_AM_I: WHO_AM_I_ICM20602}
 _READ_ONLY = frozenset({WHO_AM_I, INT_STATUS, *range(ACCEL_XOUT_H, GYRO_XOUT_H + 6)})
-_DATA_FORMATS = {3: ">3h", 7: ">7h"}  # GYRO_X..Z from 0x43, or ACCEL_X..Z, TEMP, GYRO_X..Z from 0x3B; big-endian
+_PACK3 = struct.Struct(">3h").pack_into  # ACCEL_X..Z from 0x3B or GYRO_X..Z from 0x43, big-endian
 _NOISE_BLOCK = 4096  # samples of noise drawn at once (drawing one at a time costs more than the sample itself)
 
 
@@ -104,8 +104,7 @@ class Icm20602:
         self._gain = tuple(u * (1.0 + e) for u, e in zip((d, d, d, g, g, g), self.scale_error, strict=True))
         self._offset = self.gyro_bias_dps + self.accel_bias_g
         self.regs = bytearray(128)
-        self._noise: list[list[float]] = []
-        self._noise_at = 0
+        self._noise: Iterator[list[float]] = iter(())
         self.reset()
 
     def reset(self) -> None:
@@ -137,8 +136,8 @@ class Icm20602:
             c.accel_noise_density_g_rthz * math.sqrt(math.pi / 2 * accel_hz),
         )
         self._asleep = bool(r[PWR_MGMT_1] & 0x40)
-        self._temp_raw = float(round((c.temperature_c - 25.0) * 326.8))
-        r[TEMP_OUT_H : TEMP_OUT_H + 2] = round(self._temp_raw).to_bytes(2, "big", signed=True)
+        temp_raw = round((c.temperature_c - 25.0) * 326.8)  # in range for the part's -40..85 C
+        r[TEMP_OUT_H : TEMP_OUT_H + 2] = temp_raw.to_bytes(2, "big", signed=True)
 
     # -- SPI side -------------------------------------------------------------------------------------
     def transfer(self, tx: list[int]) -> list[int]:
@@ -177,11 +176,11 @@ class Icm20602:
         """Take one sample: body rates (rad/s) and specific force (m/s^2), FLU axes at the chip."""
         if self._asleep:
             return
-        if self._noise_at == len(self._noise):
-            self._noise = self._rng.standard_normal((_NOISE_BLOCK, 6)).tolist()
-            self._noise_at = 0
-        n0, n1, n2, n3, n4, n5 = self._noise[self._noise_at]
-        self._noise_at += 1
+        noise = next(self._noise, None)
+        if noise is None:
+            self._noise = iter(self._rng.standard_normal((_NOISE_BLOCK, 6)).tolist())
+            noise = next(self._noise)
+        n0, n1, n2, n3, n4, n5 = noise
         # Truth -> physical units with scale error, bias and noise (units and scale error folded into _gain).
         c0, c1, c2, c3, c4, c5 = self._gain
         o0, o1, o2, o3, o4, o5 = self._offset
@@ -195,8 +194,8 @@ class Icm20602:
         f[1] += k * (gy * c1 + o1 + sg * n1 - f[1])
         f[2] += k * (gz * c2 + o2 + sg * n2 - f[2])
         lg = self._gyro_lsb
-        counts = [f[0] * lg, f[1] * lg, f[2] * lg]
-        start = GYRO_XOUT_H
+        regs = self.regs
+        _PACK3(regs, GYRO_XOUT_H, _adc(f[0] * lg), _adc(f[1] * lg), _adc(f[2] * lg))
         self._accel_phase += 1
         if self._accel_phase >= self._accel_every:  # the accelerometer has its own, slower output rate
             self._accel_phase = 0
@@ -204,13 +203,16 @@ class Icm20602:
             f[4] += ka * (ay * c4 + o4 + sa * n4 - f[4])
             f[5] += ka * (az * c5 + o5 + sa * n5 - f[5])
             la = self._accel_lsb
-            counts = [f[3] * la, f[4] * la, f[5] * la, self._temp_raw, *counts]
-            start = ACCEL_XOUT_H
-        for i, v in enumerate(counts):
-            if not -32768.0 <= v <= 32767.0:
-                counts[i] = 32767.0 if v > 0 else -32768.0  # the ADC saturates at full scale
-        struct.pack_into(_DATA_FORMATS[len(counts)], self.regs, start, *map(round, counts))
-        self.regs[INT_STATUS] |= 0x01  # DATA_RDY_INT
+            # TEMP_OUT, between the two, holds the fixed die temperature _configure wrote.
+            _PACK3(regs, ACCEL_XOUT_H, _adc(f[3] * la), _adc(f[4] * la), _adc(f[5] * la))
+        regs[INT_STATUS] |= 0x01  # DATA_RDY_INT
+
+
+def _adc(counts: float) -> int:
+    """The ADC's output for a reading of `counts`: rounded, saturating at full scale (NaN reads -32768)."""
+    if not -32768.0 <= counts <= 32767.0:
+        counts = 32767.0 if counts > 0 else -32768.0
+    return round(counts)
 
 
 class SpiDev:
