@@ -24,7 +24,7 @@ GOAL_DIM = 5  # goal features: position / goal_scale (3), cos and sin of the goa
 
 @dataclass
 class DataConfig:
-    streams: tuple[str, ...] = ("mocap_pose", "mocap_velocity", "battery")  # obs streams the model sees
+    streams: tuple[str, ...] = ("mocap_pose", "mocap_velocity", "imu_attitude", "imu_acc", "battery")  # model sees
     window: int = 40  # steps per training window (the paper: 40 to 80)
     val_fraction: float = 0.2  # whole episodes held out for validation
     relabel_prob: float = 0.5  # chance a window's goal is replaced by a random one

@@ -57,19 +57,26 @@ class TrainConfig:
     loss: LossWeights = field(default_factory=LossWeights)
 
 
-# The paper's drone configurations. Stream names follow the flight recorder (learner.episode obs_slices).
+# The paper's drone configurations, with the recorder's obs column names (learner.preprocess). The goal
+# stream never enters the model: it conditions the reward, value and policy, and is relabelled in training.
+IMU = ["imu_attitude", "imu_acc", "battery"]
 PRESETS: dict[str, dict[str, Any]] = {
-    "mocapvel": {},
+    "mocapvel": {},  # the defaults: DataConfig.streams are its streams
     # Without velocity the initial state must be inferred from a longer history: a GRU, as in the paper.
     "mocap": {
-        "data": {"streams": ["mocap_pose", "battery"]},
+        "data": {"streams": ["mocap_pose", *IMU]},
         "vld": {"init_encoder": "rnn", "init_window": 8},
         "figure_columns": ["mocap_pose[0]", "mocap_pose[1]", "mocap_pose[2]"],
     },
     "lidarvel": {
-        "data": {"streams": ["lidar", "lidar_velocity", "imu", "compass", "battery"]},
+        "data": {"streams": ["lidar", "lidar_rate", "lidar_velocity", "compass", *IMU]},
         "vld": {"init_encoder": "rnn", "init_window": 8},
         "figure_columns": ["lidar_velocity[0]", "lidar_velocity[2]", "compass[0]"],
+    },
+    "lidar": {
+        "data": {"streams": ["lidar", "lidar_rate", "compass", *IMU]},
+        "vld": {"init_encoder": "rnn", "init_window": 8},
+        "figure_columns": ["lidar[0]", "compass[0]"],
     },
     # Small and fast, for tests and smoke runs on synthetic data.
     "tiny": {

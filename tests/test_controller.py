@@ -20,7 +20,7 @@ def controller(delay: int = 0, sample: bool = False, encoder: str = "mlp") -> Le
     torch.manual_seed(0)
     ep = flight("c", steps=10)
     data = DataConfig(action_delay=delay)
-    filt = Filter(VLDConfig(**{**VLD_CFG.__dict__, "init_encoder": encoder}), obs_dim=11, act_dim=ACT_DIM)
+    filt = Filter(VLDConfig(**{**VLD_CFG.__dict__, "init_encoder": encoder}), obs_dim=17, act_dim=ACT_DIM)
     policy = Policy(VLD_CFG.z_dim + VLD_CFG.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
     return LearntController(filt, policy, data, ep.obs_slices, sample=sample, seed=3)
 
@@ -87,7 +87,7 @@ def test_wild_inputs_give_finite_actions_in_range_and_bad_shapes_are_refused():
     ctrl.reset(np.zeros(7, np.float32))
     rng = np.random.default_rng(0)
     for _ in range(6):
-        obs = rng.choice([-3e38, 3e38, 1e20, 0.0], size=11).astype(np.float32)
+        obs = rng.choice([-3e38, 3e38, 1e20, 0.0], size=17).astype(np.float32)
         committed = rng.choice([-1e30, 1e30, np.nan], size=(2, 8, 4)).astype(np.float32)
         goal = rng.choice([-1e30, 1e30, 0.0], size=7).astype(np.float32)
         a = ctrl.act(obs, committed, goal)
@@ -95,4 +95,4 @@ def test_wild_inputs_give_finite_actions_in_range_and_bad_shapes_are_refused():
     with pytest.raises(ValueError, match="obs_step has shape"):
         ctrl.act(np.zeros(5, np.float32), np.zeros((2, 8, 4), np.float32), np.zeros(7, np.float32))
     with pytest.raises(ValueError, match="committed"):
-        ctrl.act(np.zeros(11, np.float32), np.zeros((8, 4), np.float32), np.zeros(7, np.float32))
+        ctrl.act(np.zeros(17, np.float32), np.zeros((8, 4), np.float32), np.zeros(7, np.float32))

@@ -109,7 +109,7 @@ def test_relabelled_goals_come_with_the_reward_recomputed_from_the_truth():
     for w in range(16):
         goal_pos = batch["goal"][w, :, :3] * cfg.goal_scale
         assert np.ptp(goal_pos, axis=0).max() == 0  # one goal per window
-        start = int(np.argmin(np.abs(ep.obs[:, :11] - batch["x"][w, 0]).sum(1)))
+        start = int(np.argmin(np.abs(ep.obs - batch["x"][w, 0]).sum(1)))
         sl = slice(start, start + 20)
         expected = reward(ep.position[sl], goal_pos, ep.yaw[sl], goal_yaw(ep.goal[sl]), ep.velocity[sl],
                           ep.actions[sl], ep.yaw_enabled)  # fmt: skip
