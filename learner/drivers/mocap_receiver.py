@@ -9,34 +9,14 @@ and dropped; a stream that stops shows up as samples growing old, which the loop
 
 from __future__ import annotations
 
-import math
 import socket
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from learner.frames import ned_to_cage
+
 Quaternion = tuple[float, float, float, float]
-_NED_TO_ENU = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)  # its own inverse: a half-turn about (1, 1, 0)/sqrt 2
-_FRD_TO_FLU = (0.0, 1.0, 0.0, 0.0)  # a half-turn about body x
-
-
-def _mul(a: Quaternion, b: Quaternion) -> Quaternion:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def ned_to_cage(north: float, east: float, down: float, q_ned: Quaternion) -> tuple[tuple, Quaternion]:
-    """A NED position and FRD->NED attitude -> cage position and FLU->ENU attitude (w >= 0)."""
-    q = _mul(_mul(_NED_TO_ENU, tuple(q_ned)), _FRD_TO_FLU)
-    if q[0] < 0:
-        q = tuple(-c for c in q)
-    return (east, north, -down), q
 
 
 @dataclass
@@ -84,7 +64,7 @@ class MocapReceiver:
                     self.out_of_order += 1
                     continue
                 self._newest_us[msg_id] = m.time_usec
-                position, q = ned_to_cage(m.x, m.y, m.z, tuple(m.q))
+                position, q = ned_to_cage((m.x, m.y, m.z), tuple(m.q))
                 (drone if msg_id == mavlink.MAVLINK_MSG_ID_ATT_POS_MOCAP else marker).append(
                     MocapSample(m.time_usec * 1e-6, position, q)
                 )
