@@ -4,8 +4,9 @@ Rollouts of H steps are imagined in the latent model from random filtered states
 so the agent never shapes the filter). The state the agent sees is (z_t, s_t): the paper subsumes both into
 "z". The policy also sees the two committed actions, because the loop flies each action one interval after
 it is chosen (the augmented MDP of the paper's "Environment" section); it outputs the next interval's 8
-sub-actions, tanh-squashed and scaled, then smoothed by a moving average over the last `smoothing`
-sub-actions (the paper's 54 ms average), so what the policy returns is exactly what the drone flies.
+sub-actions, tanh-squashed and scaled. The paper's 54 ms moving average is not here: the onboard loop applies
+it after the controller (learner.control.CommandShaper) and records the actions before it, so the smoothing
+is part of the plant the model learns from the recorded data.
 
   policy objective  J = sum_{i<H} gamma^i r(z_{t+i}, a_{t+i}, goal) + gamma^H V(z_{t+H}, c_{t+H}, goal)
   value target      y = the same sum with the target network V', regressed by V(z_t, c_t, goal)
@@ -38,7 +39,6 @@ class AgentConfig:
     value_lr: float = 3e-4
     target_rate: float = 1e-3  # alpha_phi' of the target value network
     action_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # roll, pitch, yaw, throttle limits
-    smoothing: int = 6  # moving average over this many 9 ms sub-actions; 1 turns it off
     min_std: float = 1e-3
 
 
@@ -66,12 +66,7 @@ class Policy(nn.Module):
         if not deterministic:
             std = F.softplus(raw_std) + self.cfg.min_std
             pre = mean_ + std * torch.randn(mean_.shape, generator=generator, dtype=mean_.dtype, device=mean_.device)
-        new = torch.tanh(pre).view(-1, SUB_ACTIONS, len(CHANNELS)) * self.scale
-        w = self.cfg.smoothing
-        if w <= 1:
-            return new
-        flown = committed[:, 1, SUB_ACTIONS - (w - 1) :]  # the last sub-actions before the new interval
-        return torch.cat([flown, new], 1).unfold(1, w, 1).mean(-1)
+        return torch.tanh(pre).view(-1, SUB_ACTIONS, len(CHANNELS)) * self.scale
 
 
 class Value(nn.Module):

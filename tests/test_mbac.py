@@ -1,5 +1,5 @@
-"""Model-based actor-critic: gradients through the model reach only the policy, the policy's action range and
-smoothing, the n-step target, the target network, and the alignment check of recorded controls."""
+"""Model-based actor-critic: gradients through the model reach only the policy, the policy's action range,
+the n-step target, the target network, and the alignment check of recorded controls."""
 
 from __future__ import annotations
 
@@ -90,22 +90,15 @@ def test_the_target_network_follows_at_the_target_rate():
         torch.testing.assert_close(t, 1e-3 * v)
 
 
-@pytest.mark.parametrize("smoothing", [1, 6])
-def test_policy_actions_stay_in_range_and_are_the_smoothed_flown_values(smoothing):
-    _, policy, *_, start, cfg = parts(action_scale=(1.0, 0.5, 0.0, 1.0), smoothing=smoothing)
+def test_policy_actions_are_squashed_into_the_scaled_range():
+    _, policy, *_, start, cfg = parts(action_scale=(1.0, 0.5, 0.0, 1.0))
     with torch.no_grad():
         for p in policy.parameters():
             p.mul_(1e3)  # saturate the tanh
         a = policy(torch.randn(cfg.batch, 8) * 1e3, start["committed"], start["goal"])
-        raw = policy(torch.randn(cfg.batch, 8), start["committed"], start["goal"], deterministic=True)
-    assert a.shape == (cfg.batch, 8, 4) and (a.abs() <= 1).all()
-    if smoothing == 1:
-        assert (a[..., 1].abs() <= 0.5 + 1e-6).all() and (a[..., 2] == 0).all()  # pitch and yaw scaled
-    else:
-        # The first new sub-action averages the last 5 flown ones with one fresh value.
-        history = start["committed"][:, 1, 3:].sum(1)
-        fresh = raw[:, 0] * smoothing - history
-        assert (fresh.abs() <= torch.tensor([1.0, 0.5, 0.0, 1.0]) + 1e-4).all()
+    assert a.shape == (cfg.batch, 8, 4)
+    assert (a[..., 0].abs() <= 1).all() and (a[..., 1].abs() <= 0.5).all() and (a[..., 2] == 0).all()
+    assert (a[..., 0].abs() > 0.99).any()  # saturated, so the bound is what holds it
 
 
 @pytest.mark.parametrize("shift, detected", [(0, 0), (1, -1), (-1, 1)])
