@@ -72,6 +72,14 @@ class SimState(NamedTuple):
     wall_force_n: float  # magnitude of the cage's push on the frame (walls, ceiling; not the floor)
 
 
+class Pose(NamedTuple):
+    """The fields of SimState that the mocap and the ToF ring read, at their 1 kHz: see Sim.pose()."""
+
+    t_s: float
+    position_m: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float]  # (w, x, y, z), FLU body -> cage frame
+
+
 class AirframeError(ValueError):
     """The airframe's JSBSim file did not load."""
 
@@ -298,6 +306,21 @@ class Sim:
         if not math.isfinite(lat + lon + h + ve + vn + vd + phi + theta + psi + p + q + r + ax + ay + az + volt):
             raise SimDiverged(f"JSBSim state is not finite at t={s.t_s:.4f} s: {s}")
         return s
+
+    def pose(self) -> Pose:
+        """state()'s t_s, position_m and quaternion, the same numbers at half its cost: the sensors' read.
+
+        It checks the same properties as state() for divergence and raises the same SimDiverged.
+        """
+        reads = self._reads
+        lat, lon, h, ve, vn, vd, phi, theta, psi, p, q, r, ax, ay, az = [read() for read in reads[:15]]
+        volt = reads[19]()
+        if not math.isfinite(lat + lon + h + ve + vn + vd + phi + theta + psi + p + q + r + ax + ay + az + volt):
+            self.state()  # raises SimDiverged with the whole state in its message
+        rf = self._radius_ft * FT
+        return Pose(
+            self._fdm.get_sim_time(), (lon * rf, lat * rf, h * FT), euler_to_quat(*ned_euler_to_cage(phi, theta, psi))
+        )
 
 
 def trim_hover_command(sim: Sim, overrides: Overrides | None = None, settle_s: float = 0.4) -> float:

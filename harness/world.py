@@ -81,10 +81,10 @@ class World:
         self.board.step()
         self._k += 1
         if self._k % SENSOR_EVERY == 0:
-            s = self.sim.state()
+            pose = self.sim.pose()
             if self.ring is not None:
-                self.ring.update(s)
-            self.mocap.update(s)
+                self.ring.update(pose)
+            self.mocap.update(pose)
 
     def run_until(self, t_s: float) -> None:
         dt = self.sim.config.dt_s

@@ -702,15 +702,10 @@ class FlightController:
         buf = self._uart_rx
         if not buf:
             return
-        parser = self.msp.parser
-        for i, byte in enumerate(buf):
-            frame = parser.feed_byte(byte)
-            if frame is not None:
-                del buf[: i + 1]
-                reply = self.msp.process(frame)
-                self.port.write(reply)
-                return
-        buf.clear()
+        frame, used = self.msp.parser.next_frame(buf)
+        del buf[:used]
+        if frame is not None:
+            self.port.write(self.msp.process(frame))
 
     def _battery_task(self) -> None:
         self.battery = self._battery_fn()

@@ -32,13 +32,11 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from harness.sim import SimState
+from harness.sim import Pose, SimState
+from learner.frames import cage_to_ned, quat_mul
 
 Quaternion = tuple[float, float, float, float]
 Vector = tuple[float, float, float]
-
-_ENU_TO_NED = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)
-_FLU_TO_FRD = (0.0, 1.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -65,32 +63,13 @@ class MocapConfig:
             raise ValueError(f"mocap dropout_prob={self.dropout_prob!r} must be in [0, 1)")
 
 
-def quat_mul(a: Quaternion, b: Quaternion) -> Quaternion:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def cage_to_ned(position_m: Vector, quaternion: Quaternion) -> tuple[Vector, Quaternion]:
-    """Cage-frame (ENU) position and FLU->cage quaternion -> NED position and FRD->NED quaternion."""
-    x, y, z = position_m
-    q = quat_mul(quat_mul(_ENU_TO_NED, quaternion), _FLU_TO_FRD)
-    if q[0] < 0:  # one sign for the same rotation, w >= 0
-        q = (-q[0], -q[1], -q[2], -q[3])
-    return (y, x, -z), q
-
-
 def _rotvec_quat(v: np.ndarray) -> Quaternion:
-    angle = float(np.linalg.norm(v))
+    angle = math.sqrt(v.dot(v))  # np.linalg.norm's own sum, without its checks (it runs 240 times a second)
     if angle < 1e-15:
         return (1.0, 0.0, 0.0, 0.0)
     s = math.sin(angle / 2) / angle
-    return (math.cos(angle / 2), float(v[0] * s), float(v[1] * s), float(v[2] * s))
+    x, y, z = v.tolist()
+    return (math.cos(angle / 2), x * s, y * s, z * s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,6 +88,8 @@ class MocapStream:
         self.config = config or MocapConfig()
         self._send = send
         self._rng = np.random.default_rng(self.config.seed)
+        c = self.config
+        self._noise_scale = np.array([c.position_noise_m] * 3 + [c.angle_noise_rad] * 3)
         self._mav = mavlink.MAVLink(None, srcSystem=self.config.system_id, srcComponent=self.config.component_id)
         self._next_frame = 0
         self._queue: deque[tuple[float, MocapFrame]] = deque()
@@ -119,7 +100,7 @@ class MocapStream:
         """The goal marker's pose in the cage frame."""
         self._marker = (tuple(position_m), tuple(quaternion))
 
-    def update(self, state: SimState) -> list[MocapFrame]:
+    def update(self, state: SimState | Pose) -> list[MocapFrame]:
         """Capture every frame due by state.t_s from this state, send every frame whose latency has passed.
 
         Returns the frames sent now (what went on the wire, for logging and tests)."""
@@ -142,15 +123,15 @@ class MocapStream:
         return sent
 
     def _capture(self, position_m: Vector, quaternion: Quaternion) -> tuple[Vector, Quaternion] | None:
-        cfg = self.config
-        # Draw every number whether or not the body drops out, so a dropout never shifts later noise.
-        dp = self._rng.normal(0.0, cfg.position_noise_m, 3)
-        dq = _rotvec_quat(self._rng.normal(0.0, cfg.angle_noise_rad, 3))
-        dropped = self._rng.random() < cfg.dropout_prob
+        # Draw every number whether or not the body drops out, so a dropout never shifts later noise. One
+        # draw of six is the same numbers as the position's three and then the rotation's three.
+        noise = self._rng.normal(0.0, self._noise_scale)
+        dropped = self._rng.random() < self.config.dropout_prob
         if dropped:
             return None
-        noisy_q = quat_mul(dq, quaternion)  # a small rotation in the cage frame
-        return cage_to_ned(tuple(np.asarray(position_m) + dp), noisy_q)
+        noisy_q = quat_mul(_rotvec_quat(noise[3:]), quaternion)  # a small rotation in the cage frame
+        (x, y, z), (dx, dy, dz) = position_m, noise[:3].tolist()
+        return cage_to_ned((x + dx, y + dy, z + dz), noisy_q)
 
     def encode(self, frame: MocapFrame) -> bytes:
         """The MAVLink 2 packets of one frame, drone first."""

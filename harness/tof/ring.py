@@ -15,7 +15,7 @@ import numpy as np
 
 from harness.cage import CageConfig
 from harness.i2c import EmulatedLines, I2CBus
-from harness.sim import SimState
+from harness.sim import Pose, SimState
 from harness.tof.layout import TofLayout, load_layout
 from harness.tof.model import Scene, TofModelConfig, cone_fan, range_once, sensor_basis
 from harness.tof.vl53l1x import VL53L1X, Ranging, RangingSetup
@@ -69,7 +69,7 @@ class TofRing:
         self._quaternion = quaternion
         self._rotation = None
 
-    def update(self, state: SimState) -> None:
+    def update(self, state: SimState | Pose) -> None:
         self.set_pose(state.position_m, state.quaternion)
         self._bus.advance_to(state.t_s)
 

@@ -15,8 +15,10 @@ nothing better, and a harness that recovered more gracefully would hide their bu
 from __future__ import annotations
 
 import enum
+import operator
 import struct
 from dataclasses import dataclass
+from functools import reduce
 
 MSP_PORT_INBUF_SIZE = 192  # Betaflight 3.5 drops any request whose payload is larger
 MSP_V2_FRAME_ID = 255  # v1 cmd that wraps a v2 frame
@@ -156,11 +158,53 @@ class MspParser:
 
     def feed(self, data: bytes | bytearray) -> list[MspFrame]:
         frames = []
-        for c in data:
-            frame = self.feed_byte(c)
-            if frame is not None:
-                frames.append(frame)
+        frame, i = self.next_frame(data)
+        while frame is not None:
+            frames.append(frame)
+            frame, i = self.next_frame(data, i)
         return frames
+
+    def next_frame(self, data: bytes | bytearray, start: int = 0) -> tuple[MspFrame | None, int]:
+        """Feed data[start:] until a frame completes: (that frame, the index after its last byte), else (None, len).
+
+        The same as feed_byte on each byte in turn, which stays the one definition of the framing: between
+        frames, bytes up to the next '$' are skipped at once and a plain v1 frame that has arrived whole is
+        taken in one piece (that is nearly all traffic); anything else goes through feed_byte.
+        """
+        n = len(data)
+        i = start
+        while i < n:
+            if self._state == _S.IDLE:
+                i = data.find(0x24, i)  # '$'
+                if i < 0:
+                    return None, n
+                whole = self._whole_v1(data, i)
+                if whole is not None:
+                    frame, i = whole
+                    if frame is not None:
+                        return frame, i
+                    continue
+            frame = self.feed_byte(data[i])
+            i += 1
+            if frame is not None:
+                return frame, i
+        return None, n
+
+    def _whole_v1(self, data: bytes | bytearray, i: int) -> tuple[MspFrame | None, int] | None:
+        """A plain v1 frame (no jumbo size, no v2 inside) wholly in data at i: (the frame, or None where its
+        checksum is bad and feed_byte would drop it, and the index after it). None for anything else."""
+        if len(data) < i + 6 or data[i + 1] != 0x4D:  # 'M'
+            return None
+        direction = chr(data[i + 2])
+        size, cmd = data[i + 3], data[i + 4]
+        end = i + 6 + size
+        if (direction not in self.directions or size == JUMBO_FRAME_SIZE_LIMIT or cmd == MSP_V2_FRAME_ID
+                or size > self.max_payload or end > len(data)):  # fmt: skip
+            return None
+        payload = bytes(data[i + 5 : end - 1])
+        if reduce(operator.xor, payload, size ^ cmd) != data[end - 1]:
+            return None, end
+        return MspFrame(cmd, payload, direction), end
 
     def feed_byte(self, c: int) -> MspFrame | None:
         """Advance by one byte; returns a frame when this byte completes a good one."""
