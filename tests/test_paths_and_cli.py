@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from learner import paths
 from harness.cli import main
+from learner import paths
 
 
 def test_data_dirs_are_found_from_the_checkout():
