@@ -40,13 +40,18 @@ def normalise(x: np.ndarray, lo, hi) -> np.ndarray:
     return np.clip(2.0 * (np.asarray(x, dtype=np.float64) - lo) / (np.asarray(hi) - lo) - 1.0, -1.0, 1.0)
 
 
-def quat_to_rotation(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
+def _unit_components(q: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions -> (4, ...) components w, x, y, z of the normalised quaternions."""
     q = np.asarray(q, dtype=np.float64)
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     # A stream that never delivered is padded with zeros: read its attitude as level.
     q = np.where(norm > 0, q / np.where(norm > 0, norm, 1.0), np.array([1.0, 0.0, 0.0, 0.0]))
-    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.moveaxis(q, -1, 0)
+
+
+def quat_to_rotation(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
+    w, x, y, z = _unit_components(q)
     return np.stack(
         [
             np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
@@ -64,8 +69,9 @@ def rotation_6d(q: np.ndarray) -> np.ndarray:
 
 
 def yaw_of(q: np.ndarray) -> np.ndarray:
-    r = quat_to_rotation(q)
-    return np.arctan2(r[..., 1, 0], r[..., 0, 0])
+    # quat_to_rotation's r[1, 0] and r[0, 0] alone: the loop asks this of every mocap sample.
+    w, x, y, z = _unit_components(q)
+    return np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
 
 
 def to_heading_frame(v: np.ndarray, yaw: np.ndarray) -> np.ndarray:

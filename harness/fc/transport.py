@@ -12,8 +12,9 @@ import errno
 import os
 import socket
 import tty
-from collections import deque
+from bisect import bisect_right
 from collections.abc import Callable
+from itertools import accumulate, repeat
 
 from harness.fc.betaflight import SerialPort
 
@@ -23,24 +24,25 @@ class _TimedQueue:
 
     def __init__(self, byte_time_s: float) -> None:
         self.byte_time_s = byte_time_s
-        self._q: deque[tuple[float, int]] = deque()
+        self._arrivals: list[float] = []  # when each byte in flight arrives, in order
+        self._bytes = bytearray()
         self._busy_until = 0.0
 
     def send(self, data: bytes, now_s: float) -> None:
-        t = max(now_s, self._busy_until)
-        for b in data:
-            t += self.byte_time_s
-            self._q.append((t, b))
-        self._busy_until = t
+        # Byte by byte, one byte time added to the last arrival (accumulate adds in that order).
+        arrivals = list(accumulate(repeat(self.byte_time_s, len(data)), initial=max(now_s, self._busy_until)))
+        self._busy_until = arrivals[-1]
+        self._arrivals += arrivals[1:]
+        self._bytes += data
 
     def receive(self, now_s: float) -> bytes:
-        q = self._q
-        if not q or q[0][0] > now_s:  # the FC polls at 1 kHz; most polls find nothing arrived
+        arrivals = self._arrivals
+        if not arrivals or arrivals[0] > now_s:  # the FC polls at 1 kHz; most polls find nothing arrived
             return b""
-        out = bytearray()
-        while q and q[0][0] <= now_s:
-            out.append(q.popleft()[1])
-        return bytes(out)
+        n = bisect_right(arrivals, now_s)
+        out = bytes(self._bytes[:n])
+        del arrivals[:n], self._bytes[:n]
+        return out
 
 
 class LinkPipe:

@@ -131,10 +131,16 @@ class I2CBus:
         t = self._t
         if t < self._next_event_s:
             return
+        # One look at each device's next event (devices do not change one another when they advance).
+        soonest = math.inf
         for dev in self._devices:
-            if dev.next_event_s <= t:
+            event = dev.next_event_s
+            if event <= t:
                 dev.advance(t)
-        self._next_event_s = min((dev.next_event_s for dev in self._devices), default=math.inf)
+                event = dev.next_event_s
+            if event < soonest:
+                soonest = event
+        self._next_event_s = soonest
 
     # -- the wire ------------------------------------------------------------------------------------
     def transfer(self, msgs: Sequence[tuple[int, bool, bytes | int | None]]) -> list[bytes]:
