@@ -7,15 +7,18 @@ learner's own loop and drivers); only the clock and the endpoint objects come fr
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from harness.airframe import Overrides
+from harness.faults import FaultSpec, Injector
+from harness.imu.icm20602 import imu_truth_reader
 from harness.sim import Start
 from harness.world import LockstepClock, World, WorldConfig
 from learner.devices import DeviceConfig, open_devices
-from learner.loop import LoopConfig, OnboardLoop, StepRecord
+from learner.loop import FlightError, LoopConfig, OnboardLoop, StepRecord
 from learner.onboard import HOVER_HEIGHT_M, make_controller
 from learner.streams import StepWindow
 
@@ -47,22 +50,37 @@ def fly(
     on_step: Callable[[StepRecord, StepWindow], bool | None] | None = None,
     marker: tuple[float, float, float] | None = None,
     on_world: Callable[[World], None] | None = None,
+    overrides: Overrides | None = None,
+    faults: Sequence[FaultSpec] = (),
+    failsafe_s: float = 0.0,
 ) -> Flight:
     """Boot, arm, fly `controller` for `seconds` towards `goal` (7,: the pose to hover at), then land under PID
     and disarm. The goal marker the mocap sees lies `marker`, by default HOVER_HEIGHT_M below the goal.
-    `on_step` may return True to end the flight early; `on_world` is handed the world before the flight."""
+    `on_step` may return True to end the flight early; `on_world` is handed the world before the flight.
+    `overrides` change the airframe for this flight; `faults` (harness/faults/) are seeded from `seed`. When
+    the onboard loop gives up (a FlightError), the world runs on for `failsafe_s` so the FC's failsafe acts."""
     wc = world_config or WorldConfig()
     wc = replace(wc, tof_enabled=loop_config.uses_tof)
     world = World(wc, start, seed=seed)
+    injector = Injector(faults, seed)
+    overrides = injector.overrides(overrides, world.sim.nominal_mass_kg)
+    if overrides is not None and overrides != Overrides():
+        world.sim.reset(start, overrides)
+        if overrides.inertia_kgm2 is not None:  # the reset reloaded JSBSim: the IMU must read the new model
+            world.board._truth = imu_truth_reader(world.sim)
     world.set_marker(marker or (goal[0], goal[1], goal[2] - HOVER_HEIGHT_M), goal[3:7])
+    injector.install(world)
     if on_world is not None:
         on_world(world)
     clock = LockstepClock(world)
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    loop.controller = make_controller(controller, loop.buffers, loop_config.limits, seed)
+    loop.controller = injector.wrap_controller(make_controller(controller, loop.buffers, loop_config.limits, seed))
     try:
         identity, records = loop.mission(seconds, goal, on_step=on_step, land=land)
+    except FlightError:
+        world.run_until(world.time_s + failsafe_s)
+        raise
     finally:
         devices.mocap.close()
         world.close()

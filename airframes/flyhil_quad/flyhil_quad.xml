@@ -18,6 +18,7 @@
     disturbance/force-*-N     external force (wind, gusts) in the local frame
     cage/*-m                  the cage's walls, from harness/cage.py
     battery/soc-initial, motor/kT, motor/lag-c1, inertia/pointmass-*   per-episode overrides
+    motor/health-1..4, battery/resistance-scale, battery/capacity-ah      faults (harness/faults/)
 -->
 <fdm_config name="flyhil_quad" version="2.0" release="BETA"
             xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance"
@@ -149,6 +150,8 @@
     <property value="4">battery/cells</property>
     <!-- Raspberry Pi 4, flight controller and 24 ToF sensors through the BEC, seen at pack voltage (estimate). -->
     <property value="0.35">battery/avionics-current-A</property>
+    <!-- Multiplies the internal resistance: a weak cell sags more under load (a fault; 1 otherwise). -->
+    <property value="1">battery/resistance-scale</property>
     <!-- State carried from frame to frame; declared so that a reset restores it. -->
     <property value="0">battery/charge-used-ah</property>
     <property value="0">battery/current-A</property>
@@ -196,6 +199,7 @@
       </fcs_function>
       <fcs_function name="battery/resistance-ohm">
         <function>
+          <product> <property>battery/resistance-scale</property>
           <table>
             <independentVar lookup="row">battery/soc</independentVar>
             <tableData>
@@ -204,6 +208,7 @@
               1.00  0.040
             </tableData>
           </table>
+          </product>
         </function>
       </fcs_function>
       <!-- Terminal voltage from the previous frame's current: the motor lag keeps this loop stable. -->
@@ -230,6 +235,11 @@
     <property value="233.0">motor/kv-eff-rad_s_per_V</property>
     <property value="33.333">motor/lag-c1</property>
     <property value="0.75">motor/efficiency</property>
+    <!-- Fraction of its thrust each rotor still gives (a damaged prop): 1 unless a fault says otherwise. -->
+    <property value="1">motor/health-1</property>
+    <property value="1">motor/health-2</property>
+    <property value="1">motor/health-3</property>
+    <property value="1">motor/health-4</property>
     <property value="0">motor/speed-rad_s-1</property>
     <property value="0">motor/speed-rad_s-2</property>
     <property value="0">motor/speed-rad_s-3</property>
@@ -328,19 +338,23 @@
     <channel name="rotor forces">
       <fcs_function name="motor/thrust-lbf-1">
         <function> <product> <value>0.224809</value> <property>motor/kT</property>
-          <pow> <property>motor/speed-rad_s-1</property> <value>2</value> </pow> </product> </function>
+          <pow> <property>motor/speed-rad_s-1</property> <value>2</value> </pow>
+          <property>motor/health-1</property> </product> </function>
       </fcs_function>
       <fcs_function name="motor/thrust-lbf-2">
         <function> <product> <value>0.224809</value> <property>motor/kT</property>
-          <pow> <property>motor/speed-rad_s-2</property> <value>2</value> </pow> </product> </function>
+          <pow> <property>motor/speed-rad_s-2</property> <value>2</value> </pow>
+          <property>motor/health-2</property> </product> </function>
       </fcs_function>
       <fcs_function name="motor/thrust-lbf-3">
         <function> <product> <value>0.224809</value> <property>motor/kT</property>
-          <pow> <property>motor/speed-rad_s-3</property> <value>2</value> </pow> </product> </function>
+          <pow> <property>motor/speed-rad_s-3</property> <value>2</value> </pow>
+          <property>motor/health-3</property> </product> </function>
       </fcs_function>
       <fcs_function name="motor/thrust-lbf-4">
         <function> <product> <value>0.224809</value> <property>motor/kT</property>
-          <pow> <property>motor/speed-rad_s-4</property> <value>2</value> </pow> </product> </function>
+          <pow> <property>motor/speed-rad_s-4</property> <value>2</value> </pow>
+          <property>motor/health-4</property> </product> </function>
       </fcs_function>
       <!-- M1 (rear right) and M4 (front left) spin clockwise seen from above (props in), so their reaction
            torque turns the body counter-clockwise: nose left, negative body n. M2 and M3 the opposite. -->
