@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from learner.episode import CHANNELS, SUB_ACTIONS, Episode
+from learner.preprocess import yaw_of
 from learner.reward import reward
 from learner.vld import OBS_CLIP
 
@@ -36,9 +37,8 @@ class DataConfig:
 
 
 def goal_yaw(goal: np.ndarray) -> np.ndarray:
-    """Yaw (rad) of goal poses (..., 7) = (x, y, z, qw, qx, qy, qz)."""
-    qw, qx, qy, qz = (np.clip(goal[..., i], -1.0, 1.0) for i in range(3, 7))  # unit quaternion components
-    return np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    """Yaw (rad) of goal poses (..., 7) = (x, y, z, qw, qx, qy, qz): the same yaw the recorder's reward uses."""
+    return yaw_of(goal[..., 3:7])
 
 
 def goal_features(goal: np.ndarray, goal_scale: float) -> np.ndarray:

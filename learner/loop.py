@@ -7,7 +7,7 @@ ToF ring, assembles and preprocesses obs[t] and asks the controller for actions[
 
 Alignment (one interval of action delay): at boundary t, actions[t] (chosen at t-1) is being flown; the
 controller sees obs[t] and the two committed actions (actions[t-1], actions[t]) and returns actions[t+1], which
-is flown in (t+1, t+2]. `action_delay` = 1 interval is the only value the loop implements; the recorder
+is flown in (t+1, t+2]. `fly_after` = 1 interval is the only value the loop implements; the recorder
 writes actions[t] beside obs[t] (learner/episode.py), so the model's alignment is a training setting.
 
 Link budget at 115200 baud (11.5 bytes per ms, 103 bytes per 9 ms tick each way): to the FC, SET_RAW_RC with
@@ -56,7 +56,8 @@ class LoopConfig:
 
     config: str = "mocapvel"  # the drone configuration: which streams the model sees
     limits: ControlLimits = field(default_factory=ControlLimits)
-    action_delay: int = 1  # intervals between choosing an interval's actions and flying them
+    fly_after: int = 1  # intervals between choosing an interval's actions and flying them (not the model's
+    # data.action_delay, which says which recorded action drives a transition)
     tof: bool | None = None  # read the ToF ring; None: when the configuration uses the LiDAR
     arm_timeout_s: float = 10.0  # Betaflight refuses to arm for its 5 s boot grace time
     fc_timeout_s: float = 0.5
@@ -66,8 +67,8 @@ class LoopConfig:
 
     def __post_init__(self) -> None:
         config_streams(self.config)
-        if self.action_delay != 1:
-            raise ValueError(f"loop action_delay={self.action_delay}: the onboard loop implements 1 interval")
+        if self.fly_after != 1:
+            raise ValueError(f"loop fly_after={self.fly_after}: the onboard loop implements 1 interval")
 
     @property
     def uses_tof(self) -> bool:
