@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from harness.airframe import Overrides
@@ -178,6 +178,8 @@ def test_long_hover_on_draining_battery_needs_rising_command():
     rpy=st.tuples(st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi)),
     throttle=st.sampled_from([0.0, 0.4, 1.0]),
 )
+# Found by hypothesis: a near-inverted drone at full throttle once drove a single soft contact 9 cm into the floor.
+@example(azimuth=0.0, elevation=1.0, speed=3.0, rpy=(2.5, 0.0, 0.0), throttle=1.0)
 def test_contact_at_speed_keeps_the_drone_in_the_cage(sim, azimuth, elevation, speed, rpy, throttle):
     cage = CageConfig()
     v = (

@@ -78,48 +78,48 @@
   </mass_balance>
 
   <!-- Four legs and four top bumpers, so the drone can stand, land, and rest upside down after a crash.
-       Stiffness estimate: a 6 m/s fall onto the legs stops within about 5 cm (4 x 3000 N/m); damping about
-       half of critical. -->
+       Stiffness estimate: a 6 m/s crash onto a single contact stops within about 5 cm (10000 N/m each; standing
+       on four legs sinks 0.2 mm); damping about half of critical for the four legs. -->
   <ground_reactions>
     <contact type="STRUCTURE" name="LEG_FRONT_LEFT">
       <location unit="M"> <x>-0.05</x> <y>-0.05</y> <z>-0.045</z> </location>
       <static_friction>0.8</static_friction> <dynamic_friction>0.5</dynamic_friction>
-      <spring_coeff unit="N/M">3000</spring_coeff> <damping_coeff unit="N/M/SEC">25</damping_coeff>
+      <spring_coeff unit="N/M">10000</spring_coeff> <damping_coeff unit="N/M/SEC">45</damping_coeff>
     </contact>
     <contact type="STRUCTURE" name="LEG_FRONT_RIGHT">
       <location unit="M"> <x>-0.05</x> <y>0.05</y> <z>-0.045</z> </location>
       <static_friction>0.8</static_friction> <dynamic_friction>0.5</dynamic_friction>
-      <spring_coeff unit="N/M">3000</spring_coeff> <damping_coeff unit="N/M/SEC">25</damping_coeff>
+      <spring_coeff unit="N/M">10000</spring_coeff> <damping_coeff unit="N/M/SEC">45</damping_coeff>
     </contact>
     <contact type="STRUCTURE" name="LEG_REAR_LEFT">
       <location unit="M"> <x>0.05</x> <y>-0.05</y> <z>-0.045</z> </location>
       <static_friction>0.8</static_friction> <dynamic_friction>0.5</dynamic_friction>
-      <spring_coeff unit="N/M">3000</spring_coeff> <damping_coeff unit="N/M/SEC">25</damping_coeff>
+      <spring_coeff unit="N/M">10000</spring_coeff> <damping_coeff unit="N/M/SEC">45</damping_coeff>
     </contact>
     <contact type="STRUCTURE" name="LEG_REAR_RIGHT">
       <location unit="M"> <x>0.05</x> <y>0.05</y> <z>-0.045</z> </location>
       <static_friction>0.8</static_friction> <dynamic_friction>0.5</dynamic_friction>
-      <spring_coeff unit="N/M">3000</spring_coeff> <damping_coeff unit="N/M/SEC">25</damping_coeff>
+      <spring_coeff unit="N/M">10000</spring_coeff> <damping_coeff unit="N/M/SEC">45</damping_coeff>
     </contact>
     <contact type="STRUCTURE" name="TOP_FRONT_LEFT">
       <location unit="M"> <x>-0.05</x> <y>-0.05</y> <z>0.06</z> </location>
       <static_friction>0.8</static_friction> <dynamic_friction>0.5</dynamic_friction>
-      <spring_coeff unit="N/M">3000</spring_coeff> <damping_coeff unit="N/M/SEC">25</damping_coeff>
+      <spring_coeff unit="N/M">10000</spring_coeff> <damping_coeff unit="N/M/SEC">45</damping_coeff>
     </contact>
     <contact type="STRUCTURE" name="TOP_FRONT_RIGHT">
       <location unit="M"> <x>-0.05</x> <y>0.05</y> <z>0.06</z> </location>
       <static_friction>0.8</static_friction> <dynamic_friction>0.5</dynamic_friction>
-      <spring_coeff unit="N/M">3000</spring_coeff> <damping_coeff unit="N/M/SEC">25</damping_coeff>
+      <spring_coeff unit="N/M">10000</spring_coeff> <damping_coeff unit="N/M/SEC">45</damping_coeff>
     </contact>
     <contact type="STRUCTURE" name="TOP_REAR_LEFT">
       <location unit="M"> <x>0.05</x> <y>-0.05</y> <z>0.06</z> </location>
       <static_friction>0.8</static_friction> <dynamic_friction>0.5</dynamic_friction>
-      <spring_coeff unit="N/M">3000</spring_coeff> <damping_coeff unit="N/M/SEC">25</damping_coeff>
+      <spring_coeff unit="N/M">10000</spring_coeff> <damping_coeff unit="N/M/SEC">45</damping_coeff>
     </contact>
     <contact type="STRUCTURE" name="TOP_REAR_RIGHT">
       <location unit="M"> <x>0.05</x> <y>0.05</y> <z>0.06</z> </location>
       <static_friction>0.8</static_friction> <dynamic_friction>0.5</dynamic_friction>
-      <spring_coeff unit="N/M">3000</spring_coeff> <damping_coeff unit="N/M/SEC">25</damping_coeff>
+      <spring_coeff unit="N/M">10000</spring_coeff> <damping_coeff unit="N/M/SEC">45</damping_coeff>
     </contact>
   </ground_reactions>
 
