@@ -26,6 +26,8 @@ from harness.sim import Start
 from learner.control import ControlLimits
 from learner.loop import LoopConfig
 
+FAILSAFE_S = 1.5  # after the onboard loop gives up, long enough for Betaflight's failsafe to disarm
+
 
 @dataclass(frozen=True)
 class Job:
@@ -38,6 +40,7 @@ class Job:
     seed: int
     time_limit_s: float
     record_dir: str | None = None
+    fault_case: int = -1  # index into the scenario's fault_cases; -1 flies without faults
 
 
 @dataclass
@@ -48,6 +51,8 @@ class FlightResult:
     pair: int
     repeat: int
     seed: int
+    fault: str = ""  # the fault case's label; "" fault-free
+    level: float = math.nan  # the fault case's swept severity or duration
     success: bool = False
     time_to_success_s: float = math.nan
     final_position_error_cm: float = math.nan
@@ -82,10 +87,14 @@ def run_job(job: Job) -> FlightResult:
     start_yaw = rng.uniform(-math.pi, math.pi) if setting.yaw else math.radians(pair.start_yaw_deg)
     goal_position, goal_yaw = scenario.goal(setting, pair)
     goal = np.array([*goal_position, math.cos(goal_yaw / 2), 0.0, 0.0, math.sin(goal_yaw / 2)])
+    case = scenario.fault_cases[job.fault_case] if job.fault_case >= 0 else None
     result = FlightResult(job.setting, job.config, job.controller, pair.index, job.repeat, job.seed)
+    if case is not None:
+        result.fault, result.level = case.label, case.level
     loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=setting.yaw))
     truth: list[tuple[float, tuple, float, float]] = []
-    name = f"{job.setting}-{job.config}-pair{pair.index}-r{job.repeat}"
+    name = f"{job.setting}-{job.config}-pair{pair.index}-r{job.repeat}" + (
+        f"-{Path(job.scenario).stem}{job.fault_case}" if case is not None else "")  # fmt: skip
     recording = FlightRecording(name, success_radius_m=rules.success_radius_m) if job.record_dir else None
     state = {"world": None, "t0": None}
 
@@ -104,7 +113,8 @@ def run_job(job: Job) -> FlightResult:
     try:
         fly(job.controller, loop_config, Start(position_m=(*pair.start, None), rpy_rad=(0.0, 0.0, start_yaw)), goal,
             rules.time_limit_s, job.seed, on_step=on_step, land=False, marker=pair.marker,
-            on_world=lambda world: state.__setitem__("world", world))  # fmt: skip
+            on_world=lambda world: state.__setitem__("world", world), faults=case.faults if case else (),
+            failsafe_s=FAILSAFE_S)  # fmt: skip
     except Exception as e:  # a controller that raises fails its own flight, never the run
         result.error = f"{type(e).__name__}: {e}".splitlines()[0][:300]
         if not isinstance(e, (ValueError, RuntimeError, FloatingPointError)):  # a bug: say where
@@ -133,14 +143,26 @@ def run_job(job: Job) -> FlightResult:
 
 
 def plan(sc: Scenario, settings: list[str], configs: list[str], controller: str, repeat: int, seed: int,
-         record_dir: str | None) -> list[Job]:  # fmt: skip
+         record_dir: str | None, fault_cases: list[int] | None = None) -> list[Job]:  # fmt: skip
+    """Every flight; `fault_cases` (indexes into sc.fault_cases, -1 fault-free) by default the file's own."""
+    cases = fault_cases if fault_cases is not None else (list(range(len(sc.fault_cases))) or [-1])
     unknown = [s for s in settings if s not in sc.settings]
     if unknown:
         raise ValueError(f"{sc.path}: no setting(s) {unknown}; it has {sorted(sc.settings)}")
     return [
         Job(
-            str(sc.path), s, p.index, r, c, controller, job_seed(seed, s, p.index, r), sc.rules.time_limit_s, record_dir
+            str(sc.path),
+            s,
+            p.index,
+            r,
+            c,
+            controller,
+            job_seed(seed, s, p.index, r),
+            sc.rules.time_limit_s,
+            record_dir,
+            k,
         )
+        for k in cases
         for s in settings
         for c in configs
         for p in sc.settings[s].pairs

@@ -12,6 +12,19 @@ A file holds the rules at its top level and one table per setting, each with its
 
 With yaw active, the start yaw is drawn per flight from its seed and the goal yaw is the setting's fixed
 `goal_yaw_deg`. Every error names the file, the line and the field.
+
+Fault scenarios (scenarios/faults/*.toml) name a `base` file (relative to themselves) whose rules and
+settings they fly, may override its rules, and add a `[[faults]]` list (harness/faults/spec.py: kind,
+start_s, duration_s, severity and the kind's own keys). All faults of a file act together in each flight.
+One entry's `severity` (or, for an on/off kind, its `duration_s`) may be a list: the file is then flown
+once per value (a sweep), each a fault case of its own:
+
+    base = "../fly_to_marker.toml"
+    [[faults]]
+    kind = "mocap_dropout"
+    start_s = 2.0
+    duration_s = 1.0
+    severity = [0.25, 0.5, 1.0]
 """
 
 from __future__ import annotations
@@ -19,10 +32,11 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 from harness.cage import CageConfig
+from harness.faults import FaultSpec, FaultSpecError, parse_fault
 from learner.paths import data_dir
 
 WALL_CLEARANCE_M = 0.2  # starts and goals keep the 0.14 m bumper and a little more off walls and ceiling
@@ -59,11 +73,21 @@ class Setting:
 
 
 @dataclass(frozen=True)
+class FaultCase:
+    """The faults one flight meets; `level` is the swept severity or duration (NaN when nothing is swept)."""
+
+    label: str
+    level: float
+    faults: tuple[FaultSpec, ...]
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     path: Path
     rules: Rules
     settings: dict[str, Setting]
+    fault_cases: tuple[FaultCase, ...] = ()
 
     def goal(self, setting: Setting, pair: Pair) -> tuple[tuple[float, float, float], float]:
         """The goal position (hover_height_m over the marker) and goal yaw in radians."""
@@ -109,10 +133,19 @@ def load_scenario(path: str | Path, cage: CageConfig | None = None) -> Scenario:
         return ScenarioError(f"{path}:{line}: {message}")
 
     rule_names = {f.name for f in fields(Rules)}
-    unknown = sorted(set(raw) - rule_names - {"name", "settings"})
+    unknown = sorted(set(raw) - rule_names - {"name", "settings", "base", "faults"})
     if unknown:
         raise fail(_find_key(text, unknown[0]), f"unknown key {unknown[0]!r}")
-    rules = Rules(**{k: float(v) for k, v in raw.items() if k in rule_names})
+    base = None
+    if "base" in raw:
+        base_path = path.parent / str(raw["base"])
+        if not base_path.is_file():
+            raise fail(_find_key(text, "base"), f"base scenario {base_path} does not exist")
+        base = load_scenario(base_path, cage)
+        if base.fault_cases:
+            raise fail(_find_key(text, "base"), f"base scenario {base_path} has faults of its own")
+    inherited = asdict(base.rules) if base is not None else {}
+    rules = Rules(**(inherited | {k: float(v) for k, v in raw.items() if k in rule_names}))
     for f in fields(Rules):
         if not getattr(rules, f.name) > 0:
             raise fail(_find_key(text, f.name), f"{f.name} must be positive")
@@ -147,9 +180,39 @@ def load_scenario(path: str | Path, cage: CageConfig | None = None) -> Scenario:
         if not pairs:
             raise fail(_line_of(text, table, None, None), f"[{table}] has no pairs")
         settings[name] = Setting(name, bool(s["yaw"]), float(s.get("goal_yaw_deg", 0.0)), tuple(pairs))
+    if base is not None and not settings:
+        settings = dict(base.settings)
     if not settings:
         raise fail(1, "no [settings.*] tables")
-    return Scenario(str(raw.get("name", path.stem)), path, rules, settings)
+    cases = _fault_cases(raw.get("faults", []), text, fail)
+    return Scenario(str(raw.get("name", path.stem)), path, rules, settings, cases)
+
+
+def _fault_cases(entries: list, text: str, fail) -> tuple[FaultCase, ...]:
+    """The [[faults]] list -> one fault case, or one per value of the single swept severity or duration."""
+    if not isinstance(entries, list):
+        raise fail(_find_key(text, "faults"), "faults must be a [[faults]] list of tables")
+    swept = [(i, k) for i, e in enumerate(entries) if isinstance(e, dict)
+             for k in ("severity", "duration_s") if isinstance(e.get(k), list)]  # fmt: skip
+    if len(swept) > 1:
+        i, key = swept[1]
+        raise fail(_line_of(text, "faults", i, key), "only one fault field may be swept (a list) per file")
+    values = entries[swept[0][0]][swept[0][1]] if swept else [math.nan]
+    if not values:
+        raise fail(_line_of(text, "faults", swept[0][0], swept[0][1]), "a sweep needs at least one value")
+    cases = []
+    for value in values:
+        specs = []
+        for i, entry in enumerate(entries):
+            one = entry | {swept[0][1]: value} if swept and i == swept[0][0] else entry
+            try:
+                specs.append(parse_fault(one))
+            except FaultSpecError as e:
+                raise fail(_line_of(text, "faults", i, e.field), f"fault {i + 1}, field {e.field!r}: {e}") from e
+        if specs:
+            label = " + ".join(s.label for s in specs) + (f" ({swept[0][1]})" if swept else "")
+            cases.append(FaultCase(label, float(value), tuple(specs)))
+    return tuple(cases)
 
 
 def _find_key(text: str, key: str) -> int:
