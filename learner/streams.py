@@ -2,8 +2,8 @@
 
 Drivers push timestamped samples into a StreamBuffer per stream as they arrive; every 72 ms the loop takes
 every sample of the window (t - 72 ms, t] of each stream the configuration uses. A stream that delivered
-fewer samples than its rate promises is padded by repeating its newest sample and flagged stale, so the
-model always sees the same shape and the loop knows what it is missing.
+fewer samples than its rate promises is padded by repeating its newest sample, so the model always sees the
+same shape; one that delivered under half of them is flagged stale, so the loop knows what it is missing.
 """
 
 from __future__ import annotations
@@ -83,10 +83,12 @@ class StreamBuffer:
         return self._samples[-1] if self._samples else None
 
     def window(self, t_end: float) -> tuple[np.ndarray, bool]:
-        """(per_step, dims) samples of (t_end - 72 ms, t_end], oldest first, and whether any were missing.
+        """(per_step, dims) samples of (t_end - 72 ms, t_end], oldest first, and whether the stream is stale.
 
-        Slow streams (period over a step, like the battery) give their newest sample at or before t_end and
-        count as stale only when that is older than two periods. A stream with no sample at all yet is
+        Missing samples are padded with the newest one. A fast stream is stale when fewer than half its
+        samples arrived: the odd lost MSP reply or mocap packet is what a real link does, and padding covers
+        it. Slow streams (period over a step, like the battery) give their newest sample at or before t_end
+        and count as stale only when that is older than two periods. A stream with no sample at all yet is
         zeros, and stale.
         """
         spec = self.spec
@@ -96,7 +98,7 @@ class StreamBuffer:
                 return np.zeros((1, spec.dims)), True
             return newest[1][None, :], t_end - newest[0] > 2 * spec.period_s
         inside = [v for t, v in self._samples if t_end - STEP_S < t <= t_end + 1e-9]
-        stale = len(inside) < spec.per_step
+        stale = len(inside) < max(1, spec.per_step // 2)
         if not inside:
             before = next((v for t, v in reversed(self._samples) if t <= t_end), None)
             inside = [before if before is not None else np.zeros(spec.dims)]

@@ -35,13 +35,18 @@ def test_window_takes_the_eight_9ms_samples_of_the_step():
     assert samples[:, 0].tolist() == list(range(9, 17))
 
 
-def test_missing_samples_are_padded_with_the_newest_and_flagged():
+def test_missing_samples_are_padded_with_the_newest_and_under_half_is_stale():
     buf = StreamBuffer(STREAMS["mocap_pose"])
-    for k in (0, 1, 2, 3, 4, 5):  # a dropout: 6, 7, 8 never arrive
+    for k in (0, 1, 2, 3, 4, 5):  # a short dropout: 6, 7, 8 never arrive
         buf.push(0.072 + k * 0.009 + 0.001, [k, 0, 0, 1, 0, 0, 0])
     samples, stale = buf.window(0.144)
-    assert stale
+    assert not stale
     assert samples[:, 0].tolist() == [0, 1, 2, 3, 4, 5, 5, 5]
+    for k in range(3):  # the next step: only 3 of 8 arrive
+        buf.push(0.144 + k * 0.009 + 0.001, [10 + k, 0, 0, 1, 0, 0, 0])
+    samples, stale = buf.window(0.216)
+    assert stale
+    assert samples[:, 0].tolist() == [10, 11, 12, 12, 12, 12, 12, 12]
 
 
 def test_slow_stream_holds_its_newest_sample_until_it_is_two_periods_old():
