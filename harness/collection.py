@@ -8,12 +8,13 @@ from __future__ import annotations
 import math
 import time
 import zlib
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from tqdm import tqdm
 
 from harness.flight import fly, random_floor_start
+from harness.randomisation import RandomisationConfig, draw, nominal_inertia
 from learner.control import ControlLimits
 from learner.episode import read_index, save_episode
 from learner.loop import LoopConfig
@@ -41,8 +42,10 @@ def collect(
     episode_seconds: float = 60.0,
     yaw_enabled: bool = False,
     prefix: str | None = None,
+    randomisation: RandomisationConfig | None = None,
 ) -> CollectionSummary:
-    """Fly and record `minutes` of `controller` into folder `out`; episode names are `<prefix>-e0000`...."""
+    """Fly and record `minutes` of `controller` into folder `out`; episode names are `<prefix>-e0000`....
+    With `randomisation`, each episode's airframe is drawn from its ranges (recorded in the episode's meta)."""
     if not (math.isfinite(minutes) and 0 < minutes <= 600):
         raise ValueError(f"minutes={minutes!r} must be in (0, 600]")
     if not 5 <= episode_seconds <= 600:
@@ -70,10 +73,14 @@ def collect(
         rng = np.random.default_rng([seed, zlib.crc32(prefix.encode()), i])
         start = random_floor_start(rng, yaw_enabled)
         goal = np.array([rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
-        flight = fly(controller, loop_config, start, goal, episode_seconds, seed=int(rng.integers(2**31)),
-                     on_step=progress)  # fmt: skip
-        ep = episode_from_flight(name, flight.loop, flight.records, seed, yaw_enabled,
-                                 {"controller": controller, "fc": flight.fc_identity, "episode": i})  # fmt: skip
+        flight_seed = int(rng.integers(2**31))
+        overrides = draw(randomisation, flight_seed, nominal_inertia()) if randomisation else None
+        flight = fly(controller, loop_config, start, goal, episode_seconds, seed=flight_seed, on_step=progress,
+                     overrides=overrides)  # fmt: skip
+        meta = {"controller": controller, "fc": flight.fc_identity, "episode": i}
+        if overrides is not None:
+            meta["overrides"] = {k: v for k, v in asdict(overrides).items() if v is not None}
+        ep = episode_from_flight(name, flight.loop, flight.records, seed, yaw_enabled, meta)
         save_episode(ep, out)
         written += 1
         steps += len(ep)

@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from harness.flight import fly
 from harness.metrics import errors, judge
+from harness.randomisation import draw, load_randomisation, nominal_inertia
 from harness.recording import FlightRecording
 from harness.scenarios import Scenario, load_scenario
 from harness.sim import Start
@@ -41,6 +42,7 @@ class Job:
     time_limit_s: float
     record_dir: str | None = None
     fault_case: int = -1  # index into the scenario's fault_cases; -1 flies without faults
+    randomise: str | None = None  # a domain-randomisation TOML: the airframe is drawn per flight from the seed
 
 
 @dataclass
@@ -110,11 +112,12 @@ def run_job(job: Job) -> FlightResult:
                         rules, setting.yaw)  # fmt: skip
         return outcome.success and outcome.done_at_s <= t[-1] + 1e-9
 
+    overrides = draw(load_randomisation(job.randomise), job.seed, nominal_inertia()) if job.randomise else None
     try:
         fly(job.controller, loop_config, Start(position_m=(*pair.start, None), rpy_rad=(0.0, 0.0, start_yaw)), goal,
             rules.time_limit_s, job.seed, on_step=on_step, land=False, marker=pair.marker,
             on_world=lambda world: state.__setitem__("world", world), faults=case.faults if case else (),
-            failsafe_s=FAILSAFE_S)  # fmt: skip
+            failsafe_s=FAILSAFE_S, overrides=overrides)  # fmt: skip
     except Exception as e:  # a controller that raises fails its own flight, never the run
         result.error = f"{type(e).__name__}: {e}".splitlines()[0][:300]
         if not isinstance(e, (ValueError, RuntimeError, FloatingPointError)):  # a bug: say where

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 import numpy as np
 
-from harness.airframe import Overrides
+from harness.airframe import Overrides, load_airframe, mass_properties
+from learner.config import from_toml
 
 SEED_SALT = 0xD0AA1  # the draw's stream, apart from the devices' and the faults' own
 
@@ -50,3 +52,12 @@ def draw(config: RandomisationConfig, seed: int, nominal_inertia_kgm2: tuple[flo
     scale = values.pop("inertia_scale", None)
     inertia = tuple(scale * i for i in nominal_inertia_kgm2) if scale is not None else None
     return Overrides(inertia_kgm2=inertia, **values)
+
+
+def nominal_inertia() -> tuple[float, float, float]:
+    """The airframe's principal inertia from its component breakdown (what its JSBSim file holds)."""
+    return tuple(float(i) for i in np.diag(mass_properties(load_airframe().components).inertia_kgm2))
+
+
+def load_randomisation(path: str | Path) -> RandomisationConfig:
+    return from_toml(RandomisationConfig, path, "randomisation")

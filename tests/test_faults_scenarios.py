@@ -75,3 +75,18 @@ def test_randomised_draws_stay_in_their_ranges_and_repeat_from_the_seed(tmp_path
     with pytest.raises(ValueError, match="mass_kg"):
         RandomisationConfig(mass_kg=(1.0, 0.5))
     assert math.isfinite(draws[0].mass_kg)
+
+
+def test_randomised_collection_records_each_episodes_airframe(tmp_path):
+    from harness.collection import collect
+    from harness.randomisation import load_randomisation
+    from learner.episode import load_folder
+
+    cfg = load_randomisation("airframes/randomisation.toml")
+    collect(tmp_path, "mocapvel", 0.2, episode_seconds=6.0, randomisation=cfg)
+    episodes = load_folder(tmp_path)
+    drawn = [ep.meta["overrides"] for ep in episodes]
+    assert len(drawn) == 2 and drawn[0] != drawn[1]
+    for d in drawn:
+        assert cfg.mass_kg[0] <= d["mass_kg"] <= cfg.mass_kg[1]
+        assert cfg.soc[0] <= d["soc"] <= cfg.soc[1]

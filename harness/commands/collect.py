@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from harness.collection import collect
+from harness.randomisation import load_randomisation
 from learner.streams import CONFIGS, STEP_S
 
 
@@ -19,12 +20,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one episode (default 60)")
     p.add_argument("--yaw", choices=("off", "on"), default="off", help="yaw actuation (default off)")
     p.add_argument("--controller", default="explore", help="'explore' (PID), 'pid' or a checkpoint")
+    p.add_argument("--randomise", type=Path, help="domain randomisation TOML ([randomisation] ranges)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    randomisation = load_randomisation(args.randomise) if args.randomise else None
     summary = collect(args.out, args.config, args.minutes, args.controller, args.seed, args.episode_seconds,
-                      args.yaw == "on")  # fmt: skip
+                      args.yaw == "on", randomisation=randomisation)  # fmt: skip
     flown = summary.steps * STEP_S
     print(f"episodes written   {summary.written} to {args.out} ({summary.indexed} in its index)")
     print(f"flight recorded    {flown / 60:.2f} min, {summary.steps} steps of 72 ms")

@@ -7,9 +7,11 @@ import os
 import shlex
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from harness.evaluate import plan, run_all
+from harness.randomisation import load_randomisation
 from harness.report import write_report
 from harness.scenarios import load_scenario
 from learner.streams import CONFIGS
@@ -27,6 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local processes (default: all cores)")
     p.add_argument("--time-limit", type=float, help="override the scenario's time limit, s")
     p.add_argument("--pairs", type=int, help="fly only the first N pairs of each setting (a quick look)")
+    p.add_argument("--randomise", type=Path, help="domain randomisation TOML: each flight's airframe drawn from it")
     p.set_defaults(func=run)
 
 
@@ -39,13 +42,14 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--repeat {args.repeat} must be 1..100")
     scenario = load_scenario(args.scenarios)
     if args.time_limit is not None:
-        from dataclasses import replace
-
         scenario = replace(scenario, rules=replace(scenario.rules, time_limit_s=args.time_limit))
     settings = list(scenario.settings) if args.setting == "all" else [s.strip() for s in args.setting.split(",")]
     jobs = plan(scenario, settings, configs, args.controller, args.repeat, args.seed, str(args.out / "recordings"))
     if args.pairs is not None:
         jobs = [j for j in jobs if j.pair < args.pairs]
+    if args.randomise is not None:
+        load_randomisation(args.randomise)  # a bad file fails here, not in every worker
+        jobs = [replace(j, randomise=str(args.randomise)) for j in jobs]
     t0 = time.perf_counter()
     results = run_all(jobs, args.workers)
     wall = time.perf_counter() - t0
