@@ -98,6 +98,9 @@ def test_kill_9_while_writing_leaves_earlier_episodes_and_index_intact(tmp_path)
     assert before.items() <= index.items()
     episodes = load_folder(tmp_path)  # every indexed file loads and validates
     assert {e.name for e in episodes} == set(index)
-    # A killed write leaves at most a hidden temporary file, never a visible partial episode.
-    visible = [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")]
-    assert sorted(visible) == sorted([*(e["file"] for e in index.values()), "index.json"])
+    # A killed write leaves at most a hidden temporary file, never a visible partial episode. (An episode
+    # renamed into place just before the kill may miss the index; it is whole, and a resumed run redoes it.)
+    visible = sorted(p for p in tmp_path.iterdir() if not p.name.startswith(".") and p.suffix == ".npz")
+    assert {e["file"] for e in index.values()} <= {p.name for p in visible}
+    for path in visible:
+        load_episode(path).validate()
