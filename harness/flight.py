@@ -12,9 +12,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from harness.airframe import Overrides
+from harness.airframe import Overrides, load_airframe, mass_properties
 from harness.faults import FaultSpec, Injector
-from harness.imu.icm20602 import imu_truth_reader
 from harness.sim import Start
 from harness.world import LockstepClock, World, WorldConfig
 from learner.devices import DeviceConfig, open_devices
@@ -61,13 +60,9 @@ def fly(
     the onboard loop gives up (a FlightError), the world runs on for `failsafe_s` so the FC's failsafe acts."""
     wc = world_config or WorldConfig()
     wc = replace(wc, tof_enabled=loop_config.uses_tof)
-    world = World(wc, start, seed=seed)
     injector = Injector(faults, seed)
-    overrides = injector.overrides(overrides, world.sim.nominal_mass_kg)
-    if overrides is not None and overrides != Overrides():
-        world.sim.reset(start, overrides)
-        if overrides.inertia_kgm2 is not None:  # the reset reloaded JSBSim: the IMU must read the new model
-            world.board._truth = imu_truth_reader(world.sim)
+    overrides = injector.overrides(overrides, mass_properties(load_airframe(wc.sim.airframe).components).mass_kg)
+    world = World(wc, start, seed=seed, overrides=overrides)
     world.set_marker(marker or (goal[0], goal[1], goal[2] - HOVER_HEIGHT_M), goal[3:7])
     injector.install(world)
     if on_world is not None:

@@ -12,8 +12,10 @@ from __future__ import annotations
 import math
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+from harness.airframe import Overrides
 from harness.fc.betaflight import SerialPort
 from harness.fc.board import Board
 from harness.fc.config import FcConfig
@@ -51,13 +53,15 @@ def _free_udp_port() -> int:
 
 class World:
     def __init__(self, config: WorldConfig | None = None, start: Start | None = None, seed: int = 0,
-                 mocap_port: int | None = None, fc_port: SerialPort | None = None) -> None:  # fmt: skip
+                 mocap_port: int | None = None, fc_port: SerialPort | None = None,
+                 overrides: Overrides | None = None) -> None:  # fmt: skip
         """fc_port: the FC's UART as a pty or TCP port for an onboard stack in another process; by default an
-        in-process pipe clocked by the sim (`endpoints().serial`)."""
+        in-process pipe clocked by the sim (`endpoints().serial`). overrides: this flight's airframe changes,
+        applied before the devices are built (an inertia change reloads the JSBSim model)."""
         c = config or WorldConfig()
         self.config = c
         self.sim = Sim(c.sim)
-        self.sim.reset(start or Start())
+        self.sim.reset(start or Start(), overrides)
         self.board = Board(self.sim, c.fc, replace(c.imu, seed=seed))
         self.pipe = LinkPipe(lambda: self.board.time_s, c.fc.baudrate) if fc_port is None else None
         self.board.fc.port = self.pipe.fc_port if fc_port is None else fc_port
@@ -68,7 +72,8 @@ class World:
         self._udp = UdpSender("127.0.0.1", self.mocap_port)
         self.mocap = MocapStream(self._udp, replace(c.mocap, seed=seed))
         self._k = 0
-        self.disturbance_n = (0.0, 0.0, 0.0)
+        # Called at the start of every 2 kHz step, before the FC and the physics (fault injection, wind).
+        self.before_step: list[Callable[[], None]] = []
 
     @property
     def time_s(self) -> float:
@@ -78,6 +83,8 @@ class World:
         self.mocap.set_marker(tuple(position_m), tuple(quaternion))
 
     def step(self) -> None:
+        for hook in self.before_step:
+            hook()
         self.board.step()
         self._k += 1
         if self._k % SENSOR_EVERY == 0:

@@ -47,14 +47,7 @@ class Injector:
         if kinds & mocap.KINDS:
             mocap.MocapFaults(clock, self.specs, self.seed).install(world.mocap)
         if kinds & airframe.KINDS:
-            faults = airframe.AirframeFaults(world.sim, clock, self.specs, self.seed)
-            step = world.step
-
-            def faulty_step() -> None:
-                faults.step()
-                step()
-
-            world.step = faulty_step  # run_until calls self.step(): the instance attribute takes its place
+            world.before_step.append(airframe.AirframeFaults(world.sim, clock, self.specs, self.seed).step)
 
     def wrap_controller(self, controller: Any) -> Any:
         if self.clock is None:
