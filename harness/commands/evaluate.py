@@ -10,19 +10,17 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from harness.evaluate import plan, run_all
+from harness.evaluate import Job, plan, run_all
 from harness.randomisation import load_randomisation
 from harness.report import write_report
 from harness.scenarios import load_scenario
 from learner.streams import CONFIGS
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate", help="fly the scenarios and write the paper-style report", description=__doc__)
+def add_flight_options(p: argparse.ArgumentParser) -> None:
+    """The options every scenario-flying command shares (evaluate, robustness)."""
     p.add_argument("--controller", default="pid", help="'pid' or a learnt controller's checkpoint")
     p.add_argument("--config", default="mocapvel", help=f"drone configuration(s), comma separated: {sorted(CONFIGS)}")
-    p.add_argument("--scenarios", default="scenarios/fly_to_marker.toml", help="scenario file")
-    p.add_argument("--setting", default="all", help="setting(s) of the file, comma separated, or 'all'")
     p.add_argument("--out", type=Path, required=True, help="report folder")
     p.add_argument("--repeat", type=int, default=1, help="flights per pair, each with its own seed")
     p.add_argument("--seed", type=int, default=0)
@@ -30,32 +28,52 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--time-limit", type=float, help="override the scenario's time limit, s")
     p.add_argument("--pairs", type=int, help="fly only the first N pairs of each setting (a quick look)")
     p.add_argument("--randomise", type=Path, help="domain randomisation TOML: each flight's airframe drawn from it")
-    p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def configs_of(args: argparse.Namespace) -> list[str]:
     configs = [c.strip() for c in args.config.split(",") if c.strip()]
     bad = [c for c in configs if c not in CONFIGS]
     if bad:
         raise ValueError(f"--config {bad} unknown; known: {sorted(CONFIGS)}")
     if not 1 <= args.repeat <= 100:
         raise ValueError(f"--repeat {args.repeat} must be 1..100")
-    scenario = load_scenario(args.scenarios)
-    if args.time_limit is not None:
-        scenario = replace(scenario, rules=replace(scenario.rules, time_limit_s=args.time_limit))
-    settings = list(scenario.settings) if args.setting == "all" else [s.strip() for s in args.setting.split(",")]
-    jobs = plan(scenario, settings, configs, args.controller, args.repeat, args.seed, str(args.out / "recordings"))
+    return configs
+
+
+def narrow(jobs: list[Job], args: argparse.Namespace) -> list[Job]:
+    """--pairs and --randomise applied to planned jobs."""
     if args.pairs is not None:
         jobs = [j for j in jobs if j.pair < args.pairs]
     if args.randomise is not None:
         load_randomisation(args.randomise)  # a bad file fails here, not in every worker
         jobs = [replace(j, randomise=str(args.randomise)) for j in jobs]
+    return jobs
+
+
+def command_line() -> str:
+    return "flyhil " + shlex.join(sys.argv[1:]) if sys.argv[0].endswith("flyhil") else shlex.join(sys.argv)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="fly the scenarios and write the paper-style report", description=__doc__)
+    add_flight_options(p)
+    p.add_argument("--scenarios", default="scenarios/fly_to_marker.toml", help="scenario file")
+    p.add_argument("--setting", default="all", help="setting(s) of the file, comma separated, or 'all'")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    configs = configs_of(args)
+    scenario = load_scenario(args.scenarios)
+    if args.time_limit is not None:
+        scenario = replace(scenario, rules=replace(scenario.rules, time_limit_s=args.time_limit))
+    settings = list(scenario.settings) if args.setting == "all" else [s.strip() for s in args.setting.split(",")]
+    jobs = narrow(plan(scenario, settings, configs, args.controller, args.repeat, args.seed,
+                       str(args.out / "recordings")), args)  # fmt: skip
     t0 = time.perf_counter()
     results = run_all(jobs, args.workers)
     wall = time.perf_counter() - t0
-    command = "flyhil " + shlex.join(sys.argv[1:]) if sys.argv[0].endswith("flyhil") else shlex.join(sys.argv)
-    report = write_report(args.out, results, scenario, settings, configs, args.controller, command, wall)
-    ok = sum(r.success for r in results)
-    print(f"flights            {len(results)} ({ok} successful) in {wall:.0f} s")
+    report = write_report(args.out, results, scenario, settings, configs, args.controller, command_line(), wall)
+    print(f"flights            {len(results)} ({sum(r.success for r in results)} successful) in {wall:.0f} s")
     print(f"report             {report}")
     return 0
