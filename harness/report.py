@@ -20,10 +20,13 @@ import numpy as np
 from harness.cage import CageConfig
 from harness.evaluate import FlightResult
 from harness.scenarios import Scenario
+from harness.tof.model import Scene, TofModelConfig
 from learner.control import ControlLimits
+from learner.devices import layout_path
 from learner.onboard import make_controller
 from learner.preprocess import Preprocessor
 from learner.streams import STREAMS, StreamBuffer, assemble, config_streams
+from learner.tof_layout import read_layout
 
 matplotlib.use("Agg")  # files only, no screen
 
@@ -114,14 +117,24 @@ def probe_commands(controller: str, config: str, goal: np.ndarray, xs: np.ndarra
     """(len(ys), len(xs), 2) mean roll and pitch commands of the controller, hovering still at each point.
 
     Each point is a fresh controller fed `steps` steps of a drone standing still in the air there, facing
-    `yaw`: the mocap pose, zero velocity, level attitude, 1 g up and a full battery.
+    `yaw`: the mocap pose, zero velocity, level attitude, 1 g up, a full battery and, for the LiDAR
+    configurations, each sensor's noise-free range along its boresight to the cage.
     """
     out = np.zeros((len(ys), len(xs), 2))
     q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+    layout = read_layout(layout_path("flyhil_quad_tof.toml"))
+    mounts = np.array([m.position_m for m in layout.sensors])
+    boresights = np.array([m.direction for m in layout.sensors])
+    rot = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+    scene = Scene(CageConfig(), TofModelConfig())
+    lidar = "lidar" in config_streams(config)
     for iy, y in enumerate(ys):
         for ix, x in enumerate(xs):
             buffers = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
-            pre = Preprocessor(config)
+            pre = Preprocessor(config, boresights if lidar else None)
+            if lidar:
+                ranges = [scene.cast(np.array([x, y, z]) + rot @ m, (rot @ d)[None, :])[0][0]
+                          for m, d in zip(mounts, boresights, strict=True)]  # fmt: skip
             ctrl = make_controller(controller, buffers, ControlLimits(), seed=0)
             ctrl.reset(goal)
             committed = np.zeros((2, 8, 4))
@@ -134,6 +147,8 @@ def probe_commands(controller: str, config: str, goal: np.ndarray, xs: np.ndarra
                     buffers["imu_attitude"].push(t, [0.0, 0.0, math.degrees(-yaw) % 360])
                     buffers["imu_acc"].push(t, [0.0, 0.0, 1.0])
                 buffers["battery"].push(k * 0.072, [16.0])
+                if lidar:
+                    buffers["lidar"].push((k + 1) * 0.072, ranges)
                 buffers["goal"].push(k * 0.072, list(goal))
                 obs = pre(assemble(buffers, config, (k + 1) * 0.072))
                 act = ctrl.act(obs, committed, goal)
@@ -142,10 +157,8 @@ def probe_commands(controller: str, config: str, goal: np.ndarray, xs: np.ndarra
     return out
 
 
-def quiver(controller: str, config: str, goal: np.ndarray, path: Path) -> bool:
-    """The paper's quiver figure for one goal; False (nothing drawn) for configurations without mocap."""
-    if "mocap_pose" not in config_streams(config):
-        return False
+def quiver(controller: str, config: str, goal: np.ndarray, path: Path) -> None:
+    """The paper's quiver figure for one goal."""
     xs = ys = np.linspace(-1.3, 1.3, 11)
     cmd = probe_commands(controller, config, goal, xs, ys, float(goal[2]))
     roll, pitch = cmd[..., 0], cmd[..., 1]
@@ -168,7 +181,6 @@ def quiver(controller: str, config: str, goal: np.ndarray, path: Path) -> bool:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return True
 
 
 def write_report(out: Path, results: list[FlightResult], scenario: Scenario, settings: list[str], configs: list[str],
@@ -177,8 +189,9 @@ def write_report(out: Path, results: list[FlightResult], scenario: Scenario, set
     write_csv(results, out / "results.csv")
     error_over_time(results, settings, configs, out / "error_over_time.png", scenario.rules.time_limit_s)
     goal = np.array([0.5, 0.5, 1.0, 1.0, 0.0, 0.0, 0.0])
-    quivers = [(c, out / f"quiver_{c}.png") for c in configs]
-    drawn = [(c, p) for c, p in quivers if quiver(controller, c, goal, p)]
+    drawn = [(c, out / f"quiver_{c}.png") for c in configs]
+    for c, p in drawn:
+        quiver(controller, c, goal, p)
     r = scenario.rules
     failures = [x for x in results if x.error]
     lines = [
