@@ -234,8 +234,15 @@ class VLD(nn.Module):
         self.decoder = GaussianMLP(cfg.z_dim, obs_dim, cfg.hidden, init_var=0.1)  # data live in [-1, 1]
         self.reward = GaussianMLP(cfg.z_dim + act_dim + goal_dim, 1, cfg.hidden)
 
+    def reward_dist(self, z: Tensor, a: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean and variance of p(r | z, a, goal), (..., ). The paper's reward is a sum of negative squares, so
+        its mean is -softplus(.) <= 0: an unconstrained head extrapolated to positive rewards in imagined
+        states no flight had visited, and the policy learnt to chase them into the walls."""
+        mean, var = self.reward(torch.cat([z, a, goal], dim=-1))
+        return -torch.nn.functional.softplus(mean.squeeze(-1)), var.squeeze(-1)
+
     def reward_mean(self, z: Tensor, a: Tensor, goal: Tensor) -> Tensor:
-        return self.reward(torch.cat([z, a, goal], dim=-1))[0].squeeze(-1)
+        return self.reward_dist(z, a, goal)[0]
 
 
 def model_loss(
@@ -251,8 +258,8 @@ def model_loss(
         "reconstruction": gaussian_nll(x, *model.decoder(out["z"])).sum((1, 2)),
         "kl_h": kl_normal(*out["h"], torch.zeros_like(out["h"][0]), torch.ones_like(out["h"][1])).sum(-1),
     }
-    r_mean, r_var = model.reward(torch.cat([out["z"].detach(), batch["a"], batch["goal"]], dim=-1))
-    per_window["reward"] = gaussian_nll(batch["r"], r_mean.squeeze(-1), r_var.squeeze(-1)).sum(1)
+    r_mean, r_var = model.reward_dist(out["z"].detach(), batch["a"], batch["goal"])
+    per_window["reward"] = gaussian_nll(batch["r"], r_mean, r_var).sum(1)
     terms = {k: v.mean() / steps for k, v in per_window.items()}
     penalised = {}
     for name in ("z", "s"):
@@ -268,7 +275,7 @@ def model_loss(
     )
     metrics = {k: v.detach() for k, v in terms.items()}
     metrics["elbo"] = -(terms["reconstruction"] + terms["kl_z"] + terms["kl_s"] + terms["kl_h"]).detach()
-    metrics["reward_mse"] = ((r_mean.squeeze(-1) - batch["r"]) ** 2).mean().detach()
+    metrics["reward_mse"] = ((r_mean - batch["r"]) ** 2).mean().detach()
     return loss, metrics
 
 
