@@ -7,6 +7,7 @@ import os
 import shlex
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -50,6 +51,17 @@ def narrow(jobs: list[Job], args: argparse.Namespace) -> list[Job]:
     return jobs
 
 
+def fly_and_report(jobs: list[Job], args: argparse.Namespace, write: Callable[[list, float], Path]) -> int:
+    """Fly the jobs over --workers processes, then `write(results, wall_s)` the report, and say where it is."""
+    t0 = time.perf_counter()
+    results = run_all(jobs, args.workers)
+    wall = time.perf_counter() - t0
+    report = write(results, wall)
+    print(f"flights            {len(results)} ({sum(r.success for r in results)} successful) in {wall:.0f} s")
+    print(f"report             {report}")
+    return 0
+
+
 def command_line() -> str:
     return "flyhil " + shlex.join(sys.argv[1:]) if sys.argv[0].endswith("flyhil") else shlex.join(sys.argv)
 
@@ -70,10 +82,5 @@ def run(args: argparse.Namespace) -> int:
     settings = list(scenario.settings) if args.setting == "all" else [s.strip() for s in args.setting.split(",")]
     jobs = narrow(plan(scenario, settings, configs, args.controller, args.repeat, args.seed,
                        str(args.out / "recordings")), args)  # fmt: skip
-    t0 = time.perf_counter()
-    results = run_all(jobs, args.workers)
-    wall = time.perf_counter() - t0
-    report = write_report(args.out, results, scenario, settings, configs, args.controller, command_line(), wall)
-    print(f"flights            {len(results)} ({sum(r.success for r in results)} successful) in {wall:.0f} s")
-    print(f"report             {report}")
-    return 0
+    return fly_and_report(jobs, args, lambda results, wall: write_report(
+        args.out, results, scenario, settings, configs, args.controller, command_line(), wall))  # fmt: skip

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
-from harness.commands.evaluate import add_flight_options, command_line, configs_of, narrow
-from harness.evaluate import run_all
+from harness.commands.evaluate import add_flight_options, command_line, configs_of, fly_and_report, narrow
 from harness.robustness import fault_jobs, write_robustness
 from learner.paths import data_dir
 
@@ -30,10 +28,5 @@ def run(args: argparse.Namespace) -> int:
     settings = [s.strip() for s in args.setting.split(",") if s.strip()]
     jobs = narrow(fault_jobs(files, settings, configs, args.controller, args.repeat, args.seed, None, args.time_limit),
                   args)  # fmt: skip
-    t0 = time.perf_counter()
-    results = run_all(jobs, args.workers)
-    wall = time.perf_counter() - t0
-    report = write_robustness(args.out, results, args.controller, command_line(), wall)
-    print(f"flights            {len(results)} ({sum(r.success for r in results)} successful) in {wall:.0f} s")
-    print(f"report             {report}")
-    return 0
+    return fly_and_report(jobs, args, lambda results, wall: write_robustness(
+        args.out, results, args.controller, command_line(), wall))  # fmt: skip
