@@ -17,8 +17,6 @@ mean action unless `sample` is set (then seeded, so a run is reproducible).
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -27,7 +25,7 @@ import torch
 
 from learner.config import from_dict
 from learner.data import ACT_DIM, GOAL_DIM, DataConfig, goal_features, obs_columns
-from learner.episode import CHANNELS, SUB_ACTIONS
+from learner.episode import CHANNELS, SUB_ACTIONS, atomic_write
 from learner.mbac import AgentConfig, Policy
 from learner.vld import Filter, VLDConfig
 
@@ -47,17 +45,8 @@ class Controller(Protocol):
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
-    """torch.save to a temporary file beside `path`, then rename: a crash never leaves half a checkpoint."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(obj, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """torch.save through learner.episode.atomic_write: a crash never leaves half a checkpoint."""
+    atomic_write(Path(path), lambda fh: torch.save(obj, fh))
 
 
 def save_controller(

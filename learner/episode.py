@@ -100,7 +100,9 @@ class Episode:
         return self.obs[:, start:stop]
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
+    """`write(fh)` into a temporary file beside `path`, synced, then renamed over it: a crash or kill -9
+    leaves the old file or the new one, never half of either."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -131,10 +133,10 @@ def save_episode(ep: Episode, folder: str | Path) -> Path:
     arrays = {k: getattr(ep, k) for k in ("t_s", "obs", "actions", "goal", "position", "velocity", "yaw", "reward")}
     arrays |= {f"raw/{k}": v for k, v in ep.raw.items()}
     path = folder / f"{ep.name}.npz"
-    _atomic_write(path, lambda fh: np.savez_compressed(fh, header=np.array(json.dumps(header)), **arrays))
+    atomic_write(path, lambda fh: np.savez_compressed(fh, header=np.array(json.dumps(header)), **arrays))
     index = read_index(folder)
     index[ep.name] = {"file": path.name, "steps": len(ep), "config": ep.config, "seed": ep.seed}
-    _atomic_write(folder / INDEX, lambda fh: fh.write(json.dumps(index, indent=1, sort_keys=True).encode()))
+    atomic_write(folder / INDEX, lambda fh: fh.write(json.dumps(index, indent=1, sort_keys=True).encode()))
     return path
 
 

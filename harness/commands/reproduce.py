@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import shlex
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from harness.collection import collect
 from harness.evaluate import plan, run_all
 from harness.report import write_report
 from harness.scenarios import load_scenario
+from learner.episode import atomic_write
 from learner.streams import CONFIGS
 from learner.train import PRESETS, load_config, train
 
@@ -63,9 +63,7 @@ class Stages:
         t0 = time.perf_counter()
         work()
         self.done[name] = time.perf_counter() - t0
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.done, indent=1))
-        os.replace(tmp, self.path)
+        atomic_write(self.path, lambda fh: fh.write(json.dumps(self.done, indent=1).encode()))
         print(f"[{name}] {self.done[name]:.0f} s", flush=True)
 
 
@@ -98,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
             stages.run(f"collect_r{r + 1}", collect_with(str(controller), per_round, f"policy{r + 1}"))
     model = out / "models" / f"{args.config}-yaw-{args.yaw}.pt"
     model.parent.mkdir(exist_ok=True)
-    shutil.copyfile(controller, model)
+    atomic_write(model, lambda fh: fh.write(controller.read_bytes()))
 
     def evaluate() -> None:
         for name, spec in (("learnt", str(model)), ("pid", "pid")):
