@@ -33,7 +33,10 @@ class DataConfig:
     goal_high: tuple[float, float, float] = (1.0, 1.0, 1.5)
     goal_scale: float = 2.0  # m; goal positions are divided by it before they enter a network
     reward_scale: float = 1.0  # rewards are multiplied by it to keep them O(1)
-    action_delay: int = 0  # 0 or 1: which recorded action drives z_t -> z_{t+1}; see the module docstring
+    # 0 or 1: which recorded action drives z_t -> z_{t+1}; see the module docstring. 1, the paper's timing figure:
+    # an action flown in (t, t+1] shows in the velocity mostly at t+2 (the 54 ms command smoothing, the angle
+    # loop, the mocap's backward difference), and estimate_action_delay picks 1 on the harness's PID flights.
+    action_delay: int = 1
 
 
 def goal_yaw(goal: np.ndarray) -> np.ndarray:

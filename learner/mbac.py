@@ -35,10 +35,13 @@ class AgentConfig:
     horizon: int = 10  # H, imagined steps (the paper: 3 to 10)
     gamma: float = 0.95
     batch: int = 128  # imagined rollouts per update; one batch serves the policy and the value (both 128)
-    policy_lr: float = 1e-4
+    policy_lr: float = 1e-3  # the paper: 1e-4 over days of GPU training; 1e-3 fits a CPU's hour
     value_lr: float = 3e-4
     target_rate: float = 1e-3  # alpha_phi' of the target value network
-    action_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # roll, pitch, yaw, throttle limits
+    # roll, pitch, yaw, throttle limits: the range the PID exploration flew (18 degrees of tilt is 0.82 of the
+    # 22-degree roll and pitch limit; its throttle stays within 0.4). Outside it the model has no data, and a
+    # policy allowed there learnt to exploit the model's guesses (full throttle that "flew sideways").
+    action_scale: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 0.4)
     min_std: float = 1e-3
 
 
@@ -79,7 +82,9 @@ class Value(nn.Module):
         self.net = mlp(state_dim + 2 * SUB_ACTIONS * len(CHANNELS) + goal_dim, 1, cfg.hidden)
 
     def forward(self, state: Tensor, committed: Tensor, goal: Tensor) -> Tensor:
-        return self.net(torch.cat([state, committed.flatten(1), goal], -1)).squeeze(-1)
+        """-softplus(.) <= 0, as a discounted sum of the paper's rewards is: an unconstrained critic drifted
+        positive in states no data visited, and the actor, whose objective ends in V, steered there."""
+        return -F.softplus(self.net(torch.cat([state, committed.flatten(1), goal], -1)).squeeze(-1))
 
 
 def imagine(

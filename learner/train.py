@@ -1,9 +1,13 @@
 """Training: the latent dynamics model and the model-based actor-critic, interleaved (Algorithm "Model-based
 Actor-Critic", the optimisation part). Read top to bottom: the config, the presets, then `train`.
 
-Per iteration: one model update on a batch of windows (ELBO + reward), then, after `agent_start` model-only
-iterations, one imagined batch from random filtered states of that batch, an actor update and a critic
-update with a Polyak-averaged target. Each has its own Adam optimiser and update rate.
+Two phases. First `iterations` model iterations: one model update on a batch of windows (ELBO + reward),
+then, after `agent_start` model-only iterations, one imagined batch from random filtered states of that batch,
+an actor update and a critic update with a Polyak-averaged target (the paper's interleaved loop). Then
+`agent_iterations` controller iterations on the frozen model: every training window is filtered once, and
+each iteration imagines from random states of that pool with goals drawn anew from the goal box. The model's
+updates cost six times the agent's on a CPU, so the controller gets most of its updates this way. Each part
+has its own Adam optimiser and update rate.
 
 Outputs in the run folder: checkpoint.pt (everything, to resume), controller.pt (the onboard parts only),
 train_log.jsonl (one line of metrics per evaluation) and model_predictions.png beside it. Checkpoints are
@@ -39,7 +43,8 @@ from learner.vld import VLD, LossWeights, VLDConfig, model_loss, prediction_erro
 class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # "cuda" only when asked for; an error if there is none
-    iterations: int = 100_000
+    iterations: int = 100_000  # model iterations (with the agent interleaved from agent_start on)
+    agent_iterations: int = 0  # then controller-only iterations on the frozen model
     model_batch: int = 64
     model_lr: float = 3e-4
     grad_clip: float = 1.0  # gradient-norm clip for the model, the actor and the critic
@@ -81,11 +86,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Small and fast, for tests and smoke runs on synthetic data.
     "tiny": {
         "iterations": 60,
+        "agent_iterations": 20,
         "kl_warmup": 20,
         "agent_start": 20,
         "eval_every": 20,
         "checkpoint_every": 20,
-        "data": {"window": 20},
+        "data": {"window": 20, "action_delay": 0},  # the synthetic point mass answers within the step
         "vld": {"z_dim": 6, "s_dim": 4, "bases": 4, "hidden": [32], "h_dim": 4},
         "agent": {"hidden": [32], "horizon": 3, "batch": 16},
         "model_batch": 8,
@@ -141,8 +147,16 @@ def clipped_step(opt: torch.optim.Optimizer, params: list[torch.Tensor], clip: f
     opt.step()
 
 
-def train(cfg: TrainConfig, data_dir: str | Path, out_dir: str | Path, progress: bool = True) -> dict[str, float]:
-    """Train from the episodes in data_dir into out_dir (resuming what is there). Returns the last metrics."""
+def train(
+    cfg: TrainConfig,
+    data_dir: str | Path,
+    out_dir: str | Path,
+    progress: bool = True,
+    warm_start: str | Path | None = None,
+) -> dict[str, float]:
+    """Train from the episodes in data_dir into out_dir (resuming what is there). A new run may start from the
+    networks and optimisers of another run's checkpoint.pt (`warm_start`), as the paper's algorithm goes on
+    optimising the same model and controller after each collection. Returns the last metrics."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if cfg.device != "cpu" and not torch.cuda.is_available():
@@ -179,28 +193,56 @@ def train(cfg: TrainConfig, data_dir: str | Path, out_dir: str | Path, progress:
     parts = {"model": model, "policy": policy, "value": value, "target": target}
     optimisers = {"opt_model": opt_model, "opt_policy": opt_policy, "opt_value": opt_value}
 
-    # Resume. A run may go on with more iterations or on another device; any other change makes another run.
-    same_run = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("iterations", "device")}
+    # Resume. A run may go on with more iterations of either phase or on another device; any other change
+    # makes another run.
+    same_run = {
+        k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("iterations", "agent_iterations", "device")
+    }
     ckpt_path, config_text = out_dir / "checkpoint.pt", json.dumps(same_run, sort_keys=True)
     start, last_good = 0, "none yet"
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)  # load_state_dict moves it
         if ckpt["config"] != config_text:
             raise ValueError(f"{out_dir} holds a run with another config; choose a new --out")
+        if ckpt["iteration"] > ckpt.get("model_iterations", cfg.iterations) != cfg.iterations:
+            raise ValueError(
+                f"{out_dir}: its controller phase began after {ckpt['model_iterations']} model iterations; "
+                f"iterations = {cfg.iterations} would train the model under a trained controller; choose a new --out"
+            )
         for name, obj in (parts | optimisers).items():
             obj.load_state_dict(ckpt[name])
         torch.set_rng_state(ckpt["torch_rng"])
         rng.bit_generator.state = ckpt["numpy_rng"]
         start, last_good = ckpt["iteration"], f"{ckpt_path} (iteration {ckpt['iteration']})"
+    elif warm_start is not None:
+        ckpt = torch.load(Path(warm_start), map_location="cpu", weights_only=True)
+        for name, obj in (parts | optimisers).items():
+            obj.load_state_dict(ckpt[name])
 
     def save(iteration: int) -> str:
         atomic_torch_save(
-            {"config": config_text, "iteration": iteration, "torch_rng": torch.get_rng_state(),
-             "numpy_rng": rng.bit_generator.state} | {k: v.state_dict() for k, v in (parts | optimisers).items()},
+            {"config": config_text, "iteration": iteration, "model_iterations": cfg.iterations,
+             "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state}
+            | {k: v.state_dict() for k, v in (parts | optimisers).items()},
             ckpt_path,
         )  # fmt: skip
         save_controller(out_dir / "controller.pt", model.filter, policy, cfg.data, obs_slices, iteration)
         return f"{ckpt_path} (iteration {iteration})"
+
+    def agent_update(start_states: dict[str, torch.Tensor], it: int) -> dict[str, torch.Tensor]:
+        actor_loss, critic_loss, m = agent_losses(
+            model, policy, value, target, start_states, cfg.agent, cfg.data.action_delay
+        )
+        check_finite(m | {"actor loss": actor_loss, "value loss": critic_loss}, it, last_good)
+        if it % cfg.actor_every == 0:
+            actor_gradients(actor_loss, policy)  # the model and critic get no gradient from the actor
+            clipped_step(opt_policy, list(policy.parameters()), cfg.grad_clip, "the actor loss", it, last_good)
+        if it % cfg.critic_every == 0:
+            opt_value.zero_grad(set_to_none=True)
+            critic_loss.backward()
+            clipped_step(opt_value, list(value.parameters()), cfg.grad_clip, "the value loss", it, last_good)
+            polyak(target, value, cfg.agent.target_rate)
+        return m | {"value_loss": critic_loss.detach()}
 
     log_path = out_dir / "train_log.jsonl"
     if start == 0:
@@ -208,47 +250,68 @@ def train(cfg: TrainConfig, data_dir: str | Path, out_dir: str | Path, progress:
             json.dumps({"iteration": 0, "alignment": alignment, "config": dataclasses.asdict(cfg)}) + "\n"
         )
     metrics: dict[str, float] = {}
-    bar = tqdm(range(start, cfg.iterations), desc="train", unit="it", disable=not progress, initial=start,
-               total=cfg.iterations)  # fmt: skip
+    total = cfg.iterations + cfg.agent_iterations
+    bar = tqdm(range(start, total), desc="train", unit="it", disable=not progress, initial=start, total=total)
+    pool: dict[str, torch.Tensor] | None = None
     for it in bar:
-        batch = {k: torch.from_numpy(v).to(device) for k, v in windows.sample(cfg.model_batch, rng).items()}
         step_metrics: dict[str, torch.Tensor] = {}
+        agent_turn = it % cfg.actor_every == 0 or it % cfg.critic_every == 0
+        if it < cfg.iterations:
+            batch = {k: torch.from_numpy(v).to(device) for k, v in windows.sample(cfg.model_batch, rng).items()}
+            if it % cfg.model_every == 0:
+                loss, m = model_loss(model, batch, cfg.loss, kl_scale=min(1.0, (it + 1) / cfg.kl_warmup))
+                check_finite(m | {"model loss": loss}, it, last_good)
+                opt_model.zero_grad(set_to_none=True)
+                loss.backward()
+                clipped_step(opt_model, list(model.parameters()), cfg.grad_clip, "the model loss", it, last_good)
+                step_metrics |= m
+            if it >= cfg.agent_start and agent_turn:
+                step_metrics |= agent_update(imagination_starts(model, batch, cfg.agent.batch, rng), it)
+        else:
+            if pool is None:
+                bar.set_description("train controller")
+                model.requires_grad_(False)
+                pool = filtered_pool(model, windows.all_windows(), device)
+            if agent_turn:
+                step_metrics |= agent_update(pool_starts(pool, cfg.agent.batch, rng, cfg.data), it)
 
-        if it % cfg.model_every == 0:
-            loss, m = model_loss(model, batch, cfg.loss, kl_scale=min(1.0, (it + 1) / cfg.kl_warmup))
-            check_finite(m | {"model loss": loss}, it, last_good)
-            opt_model.zero_grad(set_to_none=True)
-            loss.backward()
-            clipped_step(opt_model, list(model.parameters()), cfg.grad_clip, "the model loss", it, last_good)
-            step_metrics |= m
-
-        if it >= cfg.agent_start and (it % cfg.actor_every == 0 or it % cfg.critic_every == 0):
-            start_states = imagination_starts(model, batch, cfg.agent.batch, rng)
-            actor_loss, critic_loss, m = agent_losses(
-                model, policy, value, target, start_states, cfg.agent, cfg.data.action_delay
-            )
-            check_finite(m | {"actor loss": actor_loss, "value loss": critic_loss}, it, last_good)
-            if it % cfg.actor_every == 0:
-                actor_gradients(actor_loss, policy)  # the model and critic get no gradient from the actor
-                clipped_step(opt_policy, list(policy.parameters()), cfg.grad_clip, "the actor loss", it, last_good)
-            if it % cfg.critic_every == 0:
-                opt_value.zero_grad(set_to_none=True)
-                critic_loss.backward()
-                clipped_step(opt_value, list(value.parameters()), cfg.grad_clip, "the value loss", it, last_good)
-                polyak(target, value, cfg.agent.target_rate)
-            step_metrics |= m | {"value_loss": critic_loss.detach()}
-
-        if (it + 1) % cfg.eval_every == 0 or it + 1 == cfg.iterations:
-            metrics = {k: float(v) for k, v in step_metrics.items()} | prediction_errors(model, val["x"], val["u"])
+        if (it + 1) % cfg.eval_every == 0 or it + 1 in (cfg.iterations, total):
+            # The model's last figures stay in the log lines of the controller phase, beside the agent's.
+            metrics |= {k: float(v) for k, v in step_metrics.items()} | prediction_errors(model, val["x"], val["u"])
             with log_path.open("a") as fh:
                 fh.write(json.dumps({"iteration": it + 1, **metrics}) + "\n")
             plot_predictions(model, val["x"][0], val["u"][0], figure_columns, out_dir / "model_predictions.png")
             shown = ("elbo", "kl_z", "reward", "pred_1step_mse", "pred_10step_mse", "imagined_return")
             bar.set_postfix({k: f"{metrics[k]:.3g}" for k in shown if k in metrics})
-        if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
+        if (it + 1) % cfg.checkpoint_every == 0 or it + 1 in (cfg.iterations, total):
             last_good = save(it + 1)
     bar.close()
     return metrics
+
+
+@torch.no_grad()
+def filtered_pool(model: VLD, windows: dict[str, np.ndarray], device: torch.device, chunk: int = 64):
+    """Every step of the given windows, filtered (posterior means, so a resumed run rebuilds the same pool),
+    with its committed actions and the goal's yaw features: the controller phase's imagination starts."""
+    parts: dict[str, list[torch.Tensor]] = {"z": [], "s": [], "committed": [], "goal_yaw": []}
+    for i in range(0, len(windows["x"]), chunk):
+        w = {k: torch.from_numpy(v[i : i + chunk]).to(device) for k, v in windows.items()}
+        out = model.filter.run(w["x"], w["u"], mean_only=True)
+        parts["z"].append(out["z"].flatten(0, 1))
+        parts["s"].append(out["s"].flatten(0, 1))
+        committed = torch.stack([w["prev"], w["a"]], 2).flatten(0, 1)
+        parts["committed"].append(committed.view(-1, 2, SUB_ACTIONS, len(CHANNELS)))
+        parts["goal_yaw"].append(w["goal"][..., 3:].flatten(0, 1))
+    return {k: torch.cat(v) for k, v in parts.items()}
+
+
+def pool_starts(pool: dict[str, torch.Tensor], n: int, rng: np.random.Generator, data: DataConfig):
+    """n random states of the pool, each with a goal position drawn uniformly from the goal box (its yaw kept,
+    as relabelling keeps it)."""
+    idx = torch.from_numpy(rng.integers(0, len(pool["z"]), n)).to(pool["z"].device)
+    pos = rng.uniform(data.goal_low, data.goal_high, (n, 3)) / data.goal_scale
+    goal = torch.cat([torch.from_numpy(pos.astype(np.float32)).to(pool["z"].device), pool["goal_yaw"][idx]], -1)
+    return {"z": pool["z"][idx], "s": pool["s"][idx], "committed": pool["committed"][idx], "goal": goal}
 
 
 @torch.no_grad()

@@ -62,6 +62,7 @@ class LossWeights:
     reward: float = 1.0
     base_l1: float = 1e-3  # L1 on the base matrices A^(i), B^(i) (the reference code's value)
     free_nats: float = 0.0  # per step, for kl_z and kl_s each: a batch-mean KL below this is not penalised
+    nll_beta: float = 0.5  # beta-NLL weighting of the reconstruction (0: the plain Gaussian NLL); see below
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -85,6 +86,16 @@ def kl_normal(mean_q: Tensor, var_q: Tensor, mean_p: Tensor, var_p: Tensor) -> T
 def gaussian_nll(x: Tensor, mean: Tensor, var: Tensor) -> Tensor:
     """-log N(x; mean, var) per dimension."""
     return 0.5 * (math.log(2 * math.pi) + torch.log(var) + (x - mean) ** 2 / var)
+
+
+def beta_weights(var: Tensor, beta: float) -> Tensor:
+    """Per-dimension weights for the Gaussian NLL: stop-gradient(var)^beta, rescaled to a mean of 1
+    (beta-NLL, Seitzer et al. 2022). With the plain NLL (beta 0) a dimension the decoder fits badly gets a
+    large variance, and with it a small weight 1/var in the gradient, so it stays badly fit: trained that
+    way, the model reconstructed velocity and attitude to a few percent but never learnt position at all
+    (its error stayed at the data's spread), and the policy had nothing to steer by."""
+    w = var.detach() ** beta
+    return w / w.mean()
 
 
 def bounded_var(raw: Tensor) -> Tensor:
@@ -248,14 +259,17 @@ class VLD(nn.Module):
 def model_loss(
     model: VLD, batch: dict[str, Tensor], weights: LossWeights, kl_scale: float
 ) -> tuple[Tensor, dict[str, Tensor]]:
-    """The negative ELBO per step (reconstruction + warmed-up KLs), the reward NLL on detached latents and
-    the L1 on the base matrices. batch: x (B,T,D), u (B,T,U) model-aligned, a (B,T,U) the action flown
-    after each step, goal (B,T,G) features, r (B,T) rewards. Returns (loss, metrics)."""
+    """The negative ELBO per step (its reconstruction beta-NLL weighted, its KLs warmed up), the reward NLL on
+    detached latents and the L1 on the base matrices; the "elbo" metric is the unweighted one. batch:
+    x (B,T,D), u (B,T,U) model-aligned, a (B,T,U) the action flown after each step, goal (B,T,G) features,
+    r (B,T) rewards. Returns (loss, metrics)."""
     x, u = batch["x"], batch["u"]
     steps = x.shape[1]
     out = model.filter.run(x, u)
+    decoded = model.decoder(out["z"])
     per_window = {
-        "reconstruction": gaussian_nll(x, *model.decoder(out["z"])).sum((1, 2)),
+        "reconstruction": gaussian_nll(x, *decoded).sum((1, 2)),
+        "reconstruction_weighted": (beta_weights(decoded[1], weights.nll_beta) * gaussian_nll(x, *decoded)).sum((1, 2)),
         "kl_h": kl_normal(*out["h"], torch.zeros_like(out["h"][0]), torch.ones_like(out["h"][1])).sum(-1),
     }
     r_mean, r_var = model.reward_dist(out["z"].detach(), batch["a"], batch["goal"])
@@ -268,7 +282,7 @@ def model_loss(
         penalised[name] = kl_step.clamp(min=weights.free_nats).sum() / steps
     terms["base_l1"] = model.filter.A.abs().sum() + model.filter.B.abs().sum()
     loss = (
-        weights.reconstruction * terms["reconstruction"]
+        weights.reconstruction * terms["reconstruction_weighted"]
         + kl_scale * (weights.kl_z * penalised["z"] + weights.kl_s * penalised["s"] + weights.kl_h * terms["kl_h"])
         + weights.reward * terms["reward"]
         + weights.base_l1 * terms["base_l1"]

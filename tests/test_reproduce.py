@@ -7,9 +7,11 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 from harness.collection import collect
 from learner.episode import load_folder
+from learner.train import load_config
 
 ONE_PAIR = """
 time_limit_s = 6.0
@@ -36,9 +38,13 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     assert names == {"pid", "policy1"}  # the learnt controller flew the second round
     policy = [e for e in episodes if e.name.startswith("policy1")]
     assert all(e.meta["controller"].endswith("train_r0/controller.pt") for e in policy)
-    for r in (0, 1):
+    # Model, then controller iterations; the second round goes on from the first for half as many.
+    agent = load_config("tiny").agent_iterations
+    for r, iterations in ((0, 30 + agent), (1, 15 + agent // 2)):
         log = [json.loads(line) for line in (out / f"train_r{r}" / "train_log.jsonl").read_text().splitlines()]
-        assert log and log[-1]["iteration"] == 30
+        assert log and log[-1]["iteration"] == iterations
+    second = torch.load(out / "train_r1" / "checkpoint.pt", weights_only=True)
+    assert json.loads(second["config"])["kl_warmup"] == 1  # a later round's KL is at full weight at once
     assert (out / "models" / "mocapvel-yaw-off.pt").stat().st_size > 1000
     for name in ("eval_learnt", "eval_pid"):
         assert "| MocapVel |" in (out / name / "report.md").read_text()

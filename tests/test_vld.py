@@ -11,7 +11,17 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from learner.vld import VLD, Filter, LossWeights, VLDConfig, fuse, gaussian_nll, kl_normal, model_loss
+from learner.vld import (
+    VLD,
+    Filter,
+    LossWeights,
+    VLDConfig,
+    beta_weights,
+    fuse,
+    gaussian_nll,
+    kl_normal,
+    model_loss,
+)
 
 
 @pytest.fixture(autouse=True)
@@ -146,7 +156,8 @@ def test_the_learnt_filter_approaches_the_kalman_filter():
     for it in range(500):
         idx = torch.from_numpy(rng.integers(0, len(xs), 32))
         batch = {"x": xs[idx], "u": us[idx], "a": us[idx], "goal": torch.zeros(32, 20, 1), "r": torch.zeros(32, 20)}
-        loss, _ = model_loss(model, batch, LossWeights(), kl_scale=min(1.0, (it + 1) / 100))
+        # The plain ELBO: with one observed dimension the beta-NLL weighting has nothing to balance.
+        loss, _ = model_loss(model, batch, LossWeights(nll_beta=0.0), kl_scale=min(1.0, (it + 1) / 100))
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -165,6 +176,15 @@ def test_the_learnt_filter_approaches_the_kalman_filter():
     v = kf[..., 1].reshape(-1)
     coef, *_ = np.linalg.lstsq(z, v, rcond=None)
     assert 1 - np.mean((z @ coef - v) ** 2) / np.var(v) > 0.8
+
+
+def test_beta_nll_weights_follow_the_variance_carry_no_gradient_and_average_one():
+    var = torch.tensor([[1e-4, 1e-2], [1.0, 4e-2]], requires_grad=True)
+    w = beta_weights(var, 0.5)
+    assert not w.requires_grad
+    torch.testing.assert_close(w.mean(), torch.tensor(1.0))
+    torch.testing.assert_close(w / w[0, 0], (var.detach() / 1e-4) ** 0.5)
+    torch.testing.assert_close(beta_weights(var, 0.0), torch.ones(2, 2))
 
 
 def test_free_nats_stop_penalising_a_kl_below_them():

@@ -90,8 +90,10 @@ def test_a_nan_loss_stops_training_naming_the_term_and_keeps_the_last_good_check
 
 
 def test_resuming_gives_the_same_parameters_as_an_uninterrupted_run(data, tmp_path):
+    """Interrupted in the model phase and again in the controller phase."""
     train(tiny(), data, tmp_path / "straight", progress=False)
-    train(tiny(iterations=20), data, tmp_path / "resumed", progress=False)
+    train(tiny(iterations=20, agent_iterations=0), data, tmp_path / "resumed", progress=False)
+    train(tiny(agent_iterations=7), data, tmp_path / "resumed", progress=False)
     train(tiny(), data, tmp_path / "resumed", progress=False)
     a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
     b = torch.load(tmp_path / "resumed" / "checkpoint.pt", weights_only=True)
@@ -100,6 +102,34 @@ def test_resuming_gives_the_same_parameters_as_an_uninterrupted_run(data, tmp_pa
             torch.testing.assert_close(a[part][key], b[part][key], rtol=0, atol=0, msg=f"{part}.{key}")
     with pytest.raises(ValueError, match="another config"):
         train(tiny(seed=5), data, tmp_path / "resumed", progress=False)
+
+
+def test_the_controller_phase_trains_the_policy_and_critic_on_a_frozen_model(data, tmp_path):
+    run = tmp_path / "run"
+    train(tiny(agent_iterations=0), data, run, progress=False)
+    before = torch.load(run / "checkpoint.pt", weights_only=True)
+    train(tiny(), data, run, progress=False)
+    after = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert after["iteration"] == 30 + 20
+    for key in before["model"]:
+        torch.testing.assert_close(before["model"][key], after["model"][key], rtol=0, atol=0, msg=key)
+    for part in ("policy", "value", "target"):
+        assert any(not torch.equal(before[part][k], after[part][k]) for k in before[part]), part
+    with pytest.raises(ValueError, match="controller phase began after 30 model iterations"):
+        train(tiny(iterations=40), data, run, progress=False)
+
+
+def test_a_warm_started_run_goes_on_from_the_other_runs_networks(data, tmp_path):
+    train(tiny(), data, tmp_path / "first", progress=False)
+    train(tiny(iterations=1, agent_iterations=0), data, tmp_path / "next", progress=False,
+          warm_start=tmp_path / "first" / "checkpoint.pt")  # fmt: skip
+    first = torch.load(tmp_path / "first" / "checkpoint.pt", weights_only=True)
+    after = torch.load(tmp_path / "next" / "checkpoint.pt", weights_only=True)
+    assert after["iteration"] == 1
+    for key in first["policy"]:  # one model iteration, before agent_start: the policy is the first run's
+        torch.testing.assert_close(first["policy"][key], after["policy"][key], rtol=0, atol=0)
+    moved = [float((first["model"][k] - after["model"][k]).abs().max()) for k in first["model"]]
+    assert 0 < max(moved) < 0.1  # one Adam step from the first run's model, not a fresh one
 
 
 def test_relabelled_goals_come_with_the_reward_recomputed_from_the_truth():
@@ -118,7 +148,7 @@ def test_relabelled_goals_come_with_the_reward_recomputed_from_the_truth():
         # The control that drives each step and the committed pair, as the module docstring says.
         np.testing.assert_array_equal(batch["a"][w], ep.actions[sl].reshape(20, 32))
         np.testing.assert_array_equal(batch["prev"][w], ep.actions[start - 1 : start + 19].reshape(20, 32))
-        np.testing.assert_array_equal(batch["u"][w], batch["a"][w])
+        np.testing.assert_array_equal(batch["u"][w], batch["prev"][w])  # action_delay 1, the default
 
 
 def test_configs_are_typed_and_a_typo_is_an_error(tmp_path):
@@ -137,12 +167,29 @@ def test_flyhil_train_writes_checkpoints_log_and_figure(data, tmp_path, capsys):
     from harness.cli import main
 
     out = tmp_path / "run"
-    assert main(["train", "--data", str(data), "--config", "tiny", "--out", str(out), "--iterations", "25"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(data),
+                "--config",
+                "tiny",
+                "--out",
+                str(out),
+                "--iterations",
+                "25",
+                "--agent-iterations",
+                "5",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     for name in ("elbo", "kl_z", "kl_s", "reward", "pred_1step_mse", "pred_10step_mse", "value_loss"):
         assert name in printed
     lines = [json.loads(line) for line in (out / "train_log.jsonl").read_text().splitlines()]
-    assert lines[0]["alignment"]["best_delay"] == 0 and lines[-1]["iteration"] == 25
+    assert lines[0]["alignment"]["best_delay"] == 0 and lines[-1]["iteration"] == 30
     assert "imagined_return" in lines[-1]
     assert (out / "model_predictions.png").stat().st_size > 10_000
     assert (out / "checkpoint.pt").is_file() and (out / "controller.pt").is_file()

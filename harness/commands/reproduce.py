@@ -4,8 +4,8 @@ Stages, each resumable after an interruption (a finished stage is skipped; colle
 where they stopped):
   1. collect  `--pid-minutes` of PID exploration flight (the paper: about 10 minutes);
   2. train    the model, then the controller, on everything recorded so far;
-  3. rounds   collect more flight with the learnt controller and train again, until `--total-minutes`
-              (the paper: about 30 minutes, some 25,000 model steps);
+  3. rounds   collect more flight with the learnt controller and train on, from where the last training
+              stopped, until `--total-minutes` (the paper: about 30 minutes, some 25,000 model steps);
   4. evaluate the final controller and the PID baseline on the scenario file, and write the report.
 The final controller's onboard parts are copied to DIR/models/<config>-yaw-<off|on>.pt. DIR/stages.json
 records each stage's wall time.
@@ -40,7 +40,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--total-minutes", type=float, default=30.0)
     p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one recorded episode")
     p.add_argument("--rounds", type=int, default=2, help="learnt-controller collection rounds after the first")
-    p.add_argument("--iterations", type=int, help="training iterations per round (default: the preset's)")
+    p.add_argument("--iterations", type=int, help="model iterations of the first training (default: the preset's)")
+    p.add_argument("--agent-iterations", type=int, help="controller iterations of the first training (the preset's)")
+    p.add_argument(
+        "--round-fraction",
+        type=float,
+        default=0.5,
+        help="a later round goes on from the last one for this fraction of the first one's iterations",
+    )
     p.add_argument("--train-config", help="a training preset or TOML file (default: the drone configuration's)")
     p.add_argument("--scenarios", default="scenarios/fly_to_marker.toml")
     p.add_argument("--seed", type=int, default=0)
@@ -71,8 +78,17 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.pid_minutes <= args.total_minutes:
         raise ValueError(f"--pid-minutes {args.pid_minutes} must be in (0, --total-minutes {args.total_minutes}]")
     train_preset = args.train_config or (args.config if args.config in PRESETS else "mocapvel")
-    overrides = {"seed": args.seed} | ({"iterations": args.iterations} if args.iterations else {})
-    load_config(train_preset, overrides)  # a bad config fails now, not after the first collection
+    given = {"iterations": args.iterations, "agent_iterations": args.agent_iterations}
+    overrides = {"seed": args.seed} | {k: v for k, v in given.items() if v is not None}
+    first = load_config(train_preset, overrides)  # a bad config fails now, not after the first collection
+    if not 0 < args.round_fraction <= 1:
+        raise ValueError(f"--round-fraction {args.round_fraction} must be in (0, 1]")
+    # A later round starts from the last one's networks: its KL is already at full weight.
+    later = overrides | {
+        "iterations": max(1, round(first.iterations * args.round_fraction)),
+        "agent_iterations": round(first.agent_iterations * args.round_fraction),
+        "kl_warmup": 1,
+    }
     scenario = load_scenario(args.scenarios)
     setting = f"yaw_{args.yaw}"
     if setting not in scenario.settings:
@@ -90,7 +106,11 @@ def run(args: argparse.Namespace) -> int:
     controller = None
     for r in range(args.rounds + 1):
         run_dir = out / f"train_r{r}"
-        stages.run(f"train_r{r}", lambda run_dir=run_dir: train(load_config(train_preset, overrides), data, run_dir))
+        cfg = load_config(train_preset, later if r else overrides)
+        warm = out / f"train_r{r - 1}" / "checkpoint.pt" if r else None
+        stages.run(
+            f"train_r{r}", lambda run_dir=run_dir, cfg=cfg, warm=warm: train(cfg, data, run_dir, warm_start=warm)
+        )
         controller = run_dir / "controller.pt"
         if r < args.rounds and per_round > 0:
             stages.run(f"collect_r{r + 1}", collect_with(str(controller), per_round, f"policy{r + 1}"))

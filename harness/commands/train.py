@@ -13,15 +13,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, help="folder of recorded episodes (index.json + .npz)")
     p.add_argument("--config", default="mocapvel", help=f"a preset {sorted(PRESETS)} or a TOML file")
     p.add_argument("--out", required=True, help="run folder: checkpoints, log and figures; resumed if present")
-    p.add_argument("--iterations", type=int, help="override the config's iteration count")
+    p.add_argument("--iterations", type=int, help="override the config's model iteration count")
+    p.add_argument("--agent-iterations", type=int, help="override the config's controller iteration count")
     p.add_argument("--seed", type=int, help="override the config's seed")
     p.add_argument("--device", help="cpu (default) or cuda")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    overrides = {k: v for k, v in (("iterations", args.iterations), ("seed", args.seed), ("device", args.device))
-                 if v is not None}  # fmt: skip
+    given = {"iterations": args.iterations, "agent_iterations": args.agent_iterations, "seed": args.seed,
+             "device": args.device}  # fmt: skip
+    overrides = {k: v for k, v in given.items() if v is not None}
     cfg = load_config(args.config, overrides)
     try:
         metrics = train(cfg, args.data, args.out)
