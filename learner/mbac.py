@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from learner.episode import CHANNELS, SUB_ACTIONS
-from learner.vld import VLD, Filter, mlp
+from learner.vld import VLD, Filter, kl_normal, mlp
 
 
 @dataclass
@@ -43,6 +43,16 @@ class AgentConfig:
     # policy allowed there learnt to exploit the model's guesses (full throttle that "flew sideways").
     action_scale: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 0.4)
     min_std: float = 1e-3
+    # Distinct values per channel in an interval's 8 sub-actions, each held for 8 / knots of them (8: the
+    # paper's free sub-actions). The model learns from PID flights that hold one command per interval; with
+    # 8 free sub-actions the policy found +-0.8 patterns alternating every 9 ms, which the 54 ms command
+    # average turns into nothing while the model, never having seen them, predicted something. Saturated, the
+    # policy then had no gradient left and stopped steering.
+    knots: int = 1
+    # KL(pi || N(0, 1)) per action dimension, before the squashing, added to the actor loss with this weight
+    # (the reference code's 1/100). Without it the policy's means ran far into the tanh's flat tails: a
+    # bang-bang controller that oscillated about the goal, with no gradient left to learn a gentler one.
+    prior_weight: float = 0.01
 
 
 class Policy(nn.Module):
@@ -50,10 +60,17 @@ class Policy(nn.Module):
 
     def __init__(self, state_dim: int, goal_dim: int, cfg: AgentConfig):
         super().__init__()
+        if cfg.knots not in (1, 2, 4, 8):
+            raise ValueError(f"agent knots={cfg.knots!r}: must divide the {SUB_ACTIONS} sub-actions (1, 2, 4, 8)")
         self.cfg = cfg
         n_act = SUB_ACTIONS * len(CHANNELS)
-        self.net = mlp(state_dim + 2 * n_act + goal_dim, 2 * n_act, cfg.hidden, act=nn.Tanh)
+        self.net = mlp(state_dim + 2 * n_act + goal_dim, 2 * cfg.knots * len(CHANNELS), cfg.hidden, act=nn.Tanh)
         self.register_buffer("scale", torch.tensor(cfg.action_scale, dtype=torch.float32))
+
+    def distribution(self, state: Tensor, committed: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean and std of the Gaussian before the squashing, (B, knots * 4) each."""
+        mean, raw_std = self.net(torch.cat([state, committed.flatten(1), goal], -1)).chunk(2, -1)
+        return mean, F.softplus(raw_std) + self.cfg.min_std
 
     def forward(
         self,
@@ -64,12 +81,14 @@ class Policy(nn.Module):
         deterministic: bool = False,
     ) -> Tensor:
         """state (B, S), committed (B, 2, 8, 4), goal (B, G) -> the next interval's sub-actions (B, 8, 4)."""
-        mean_, raw_std = self.net(torch.cat([state, committed.flatten(1), goal], -1)).chunk(2, -1)
-        pre = mean_
-        if not deterministic:
-            std = F.softplus(raw_std) + self.cfg.min_std
-            pre = mean_ + std * torch.randn(mean_.shape, generator=generator, dtype=mean_.dtype, device=mean_.device)
-        return torch.tanh(pre).view(-1, SUB_ACTIONS, len(CHANNELS)) * self.scale
+        mean, std = self.distribution(state, committed, goal)
+        pre = mean if deterministic else mean + std * torch.randn(mean.shape, generator=generator, dtype=mean.dtype,
+                                                                 device=mean.device)  # fmt: skip
+        return self.squash(pre)
+
+    def squash(self, pre: Tensor) -> Tensor:
+        knots = torch.tanh(pre).view(-1, self.cfg.knots, len(CHANNELS)) * self.scale
+        return knots.repeat_interleave(SUB_ACTIONS // self.cfg.knots, dim=1)
 
 
 class Value(nn.Module):
@@ -91,16 +110,19 @@ def imagine(
     model: VLD, policy: Policy, z: Tensor, s: Tensor, committed: Tensor, goal: Tensor, horizon: int, action_delay: int
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Roll the policy out in the model for `horizon` steps from (z, s) with committed (a_{t-1}, a_t).
-    Returns rewards (H, B) and the final state: z, s and the committed actions."""
-    rewards = []
+    Returns rewards (H, B), the final state (z, s and the committed actions) and the mean KL of the policy's
+    pre-squash Gaussians from N(0, 1) over the rollout."""
+    rewards, kl = [], 0.0
     flt: Filter = model.filter
     for _ in range(horizon):
-        a_next = policy(torch.cat([z, s], -1), committed, goal)
+        mean, std = policy.distribution(torch.cat([z, s], -1), committed, goal)
+        a_next = policy.squash(mean + std * torch.randn_like(mean))
+        kl = kl + kl_normal(mean, std**2, torch.zeros_like(mean), torch.ones_like(std)).mean() / horizon
         rewards.append(model.reward_mean(z, committed[:, 1].flatten(1), goal))
         u = committed[:, 1 - action_delay].flatten(1)  # the control that drives z_t -> z_{t+1}
         z, s = flt.prior_step(z, s, u)
         committed = torch.stack([committed[:, 1], a_next], 1)
-    return torch.stack(rewards), z, s, committed
+    return torch.stack(rewards), z, s, committed, kl
 
 
 def discounted(rewards: Tensor, final_value: Tensor, gamma: float) -> Tensor:
@@ -123,17 +145,18 @@ def agent_losses(
     (B, 2, 8, 4) and goal (B, G). The actor loss depends on the model and the critic; the caller must take its
     gradient with respect to the policy's parameters only."""
     goal = start["goal"]
-    rewards, z_end, s_end, committed_end = imagine(
+    rewards, z_end, s_end, committed_end, policy_kl = imagine(
         model, policy, start["z"], start["s"], start["committed"], goal, cfg.horizon, action_delay
     )
     end = torch.cat([z_end, s_end], -1)
     ret = discounted(rewards, value(end, committed_end, goal), cfg.gamma)
-    actor_loss = -ret.mean()
+    actor_loss = -ret.mean() + cfg.prior_weight * policy_kl
     with torch.no_grad():
         y = discounted(rewards, target(end, committed_end, goal), cfg.gamma)
     v = value(torch.cat([start["z"], start["s"]], -1), start["committed"], goal)
     critic_loss = 0.5 * ((v - y) ** 2).mean()
-    metrics = {"imagined_return": ret.detach().mean(), "imagined_reward": rewards.detach().mean()}
+    metrics = {"imagined_return": ret.detach().mean(), "imagined_reward": rewards.detach().mean(),
+               "policy_kl": policy_kl.detach()}  # fmt: skip
     return actor_loss, critic_loss, metrics
 
 

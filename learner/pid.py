@@ -11,7 +11,7 @@ configuration: the paper collected its first data this way for all of them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -44,9 +44,14 @@ class ExplorationConfig:
 
     x_m: tuple[float, float] = (-1.0, 1.0)
     y_m: tuple[float, float] = (-1.0, 1.0)
-    z_m: tuple[float, float] = (0.4, 1.1)  # under the 1.2 m foil band, as the paper's throttle limit kept it
+    z_m: tuple[float, float] = (0.4, 1.5)  # the scenarios hover up to 1.3 m (over a marker on a 0.3 m box)
     mean_interval_s: float = 1.0  # each component redrawn after an exponential interval of this mean
     min_interval_s: float = 0.3
+    # Faster than the PID flies to a goal: the model must have seen the speeds a learnt policy reaches, and
+    # how the drone brakes from them. Trained on flights capped at 0.8 and 0.5 m/s, it had the drone stop
+    # a fast climb twice as quickly as the sim does, and its policy overshot into the ceiling.
+    max_speed_mps: float = 1.5
+    max_climb_mps: float = 1.0
 
 
 @dataclass
@@ -152,6 +157,10 @@ class PidController:
         lead_s: float = 0.108,
     ) -> None:
         self.buffers = buffers
+        if explore is not None:
+            gains = replace(
+                gains or PidGains(), max_speed_mps=explore.max_speed_mps, max_climb_mps=explore.max_climb_mps
+            )
         self.pid = CascadedPid(gains, limits)
         self.explore = explore
         self.seed = seed

@@ -65,20 +65,36 @@ class TrainConfig:
 # The paper's drone configurations, with the recorder's obs column names (learner.preprocess). The goal
 # stream never enters the model: it conditions the reward, value and policy, and is relabelled in training.
 IMU = ["imu_attitude", "imu_acc", "battery"]
+# The dataclass defaults are the paper's (its appendix tables); the drone presets fit one training into about
+# 20 minutes of a 2-core CPU instead of days of a GPU: a 10x model learning rate and few model iterations,
+# then most of the controller's updates on the frozen model, which cost a sixth as much. The horizon is
+# longer than the paper's 3 to 10 steps: over 0.7 s a policy never saw that a fast climb overshoots.
+CPU_BUDGET: dict[str, Any] = {
+    "iterations": 3000,
+    "model_lr": 3e-3,
+    "kl_warmup": 500,
+    "agent_start": 3000,
+    "agent_iterations": 6000,
+    "checkpoint_every": 500,
+    "agent": {"horizon": 25},
+}
 PRESETS: dict[str, dict[str, Any]] = {
-    "mocapvel": {},  # the defaults: DataConfig.streams are its streams
+    "mocapvel": CPU_BUDGET,  # and the defaults: DataConfig.streams are its streams
     # Without velocity the initial state must be inferred from a longer history: a GRU, as in the paper.
-    "mocap": {
+    "mocap": CPU_BUDGET
+    | {
         "data": {"streams": ["mocap_pose", *IMU]},
         "vld": {"init_encoder": "rnn", "init_window": 8},
         "figure_columns": ["mocap_pose[0]", "mocap_pose[1]", "mocap_pose[2]"],
     },
-    "lidarvel": {
+    "lidarvel": CPU_BUDGET
+    | {
         "data": {"streams": ["lidar", "lidar_rate", "lidar_velocity", "compass", *IMU]},
         "vld": {"init_encoder": "rnn", "init_window": 8},
         "figure_columns": ["lidar_velocity[0]", "lidar_velocity[2]", "compass[0]"],
     },
-    "lidar": {
+    "lidar": CPU_BUDGET
+    | {
         "data": {"streams": ["lidar", "lidar_rate", "compass", *IMU]},
         "vld": {"init_encoder": "rnn", "init_window": 8},
         "figure_columns": ["lidar[0]", "compass[0]"],

@@ -228,3 +228,22 @@ def test_the_onboard_program_reports_a_missing_fc_clearly(tmp_path):
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert out.returncode != 0
     assert "/dev/nonexistent-tty" in out.stderr + out.stdout
+
+
+def test_exploration_flights_reach_fast_speeds_and_answer_their_commands_one_interval_late(tmp_path):
+    """The exploration must show the model the speeds a learnt policy reaches (and braking from them), without
+    touching a wall; and the recorded actions drive the data with the delay the training config assumes."""
+    from harness.collection import collect
+    from learner.data import DataConfig, estimate_action_delay
+    from learner.pid import ExplorationConfig
+
+    collect(tmp_path, "mocapvel", 1.0, episode_seconds=30.0, seed=3)
+    episodes = load_folder(tmp_path)
+    v = np.concatenate([e.velocity for e in episodes])
+    p = np.concatenate([e.position for e in episodes])
+    assert np.percentile(np.linalg.norm(v[:, :2], axis=1), 99) > 1.0
+    assert np.percentile(np.abs(v[:, 2]), 99) > 0.6
+    assert np.all(np.linalg.norm(v[:, :2], axis=1) < ExplorationConfig().max_speed_mps + 0.6)
+    assert np.abs(p[:, :2]).max() < 1.5 - 0.2 and p[:, 2].max() < 2.4 - 0.4  # clear of the walls and ceiling
+    residuals = estimate_action_delay(episodes, DataConfig().streams)
+    assert min(residuals, key=residuals.get) == DataConfig().action_delay == 1

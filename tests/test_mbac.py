@@ -41,7 +41,7 @@ def snapshot(module: torch.nn.Module) -> list[torch.Tensor]:
 @pytest.mark.parametrize("delay", [0, 1])
 def test_imagined_states_depend_on_the_policy_only_through_the_model(delay):
     model, policy, _, _, start, _ = parts()
-    _, z_end, s_end, _ = imagine(model, policy, start["z"], start["s"], start["committed"], start["goal"], 4, delay)
+    _, z_end, s_end, *_ = imagine(model, policy, start["z"], start["s"], start["committed"], start["goal"], 4, delay)
     grads = torch.autograd.grad((z_end.sum() + s_end.sum()), list(policy.parameters()), allow_unused=True)
     assert any(g is not None and g.abs().sum() > 0 for g in grads)
 
@@ -99,6 +99,27 @@ def test_policy_actions_are_squashed_into_the_scaled_range():
     assert a.shape == (cfg.batch, 8, 4)
     assert (a[..., 0].abs() <= 1).all() and (a[..., 1].abs() <= 0.5).all() and (a[..., 2] == 0).all()
     assert (a[..., 0].abs() > 0.99).any()  # saturated, so the bound is what holds it
+
+
+def test_the_value_is_never_positive_as_a_sum_of_the_papers_rewards_is_not():
+    *_, value, _, start, cfg = parts()
+    with torch.no_grad():
+        for p in value.parameters():
+            p.add_(torch.randn_like(p) * 10)  # far from its initialisation, as a drifting critic would be
+        v = value(torch.randn(cfg.batch, 8) * 100, start["committed"], start["goal"] * 100)
+    assert (v <= 0).all() and torch.isfinite(v).all()
+
+
+@pytest.mark.parametrize("knots", [1, 2, 8])
+def test_policy_sub_actions_hold_each_knot_for_its_share_of_the_interval(knots):
+    _, policy, *_, start, cfg = parts(knots=knots)
+    a = policy(torch.randn(cfg.batch, 8), start["committed"], start["goal"]).detach()
+    held = a.view(cfg.batch, knots, 8 // knots, 4)
+    torch.testing.assert_close(held, held[:, :, :1].expand_as(held), rtol=0, atol=0)
+    if knots > 1:
+        assert (held[:, 1:, 0] != held[:, :-1, 0]).any()  # the knots are free of one another
+    with pytest.raises(ValueError, match="knots=3"):
+        parts(knots=3)
 
 
 @pytest.mark.parametrize("shift, detected", [(0, 0), (1, -1), (-1, 1)])

@@ -201,7 +201,7 @@ def test_training_on_synthetic_flights_learns_to_predict(tmp_path):
     folder = tmp_path / "data"
     for ep in flights(6, steps=400, seed=50):
         save_episode(ep, folder)
-    cfg = load_config("mocapvel", {"iterations": 400, "model_lr": 3e-3, "agent_start": 300, "eval_every": 400})
+    cfg = load_config("mocapvel", {"iterations": 400, "agent_start": 300, "agent_iterations": 100, "eval_every": 400})
     metrics = train(cfg, folder, tmp_path / "run", progress=False)
     _, held_out = split_episodes(flights(6, steps=400, seed=50), cfg.data.val_fraction, cfg.seed)
     spread = float(np.var(np.concatenate(Windows(held_out, cfg.data).x), axis=0).mean())
