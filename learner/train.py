@@ -43,6 +43,7 @@ from learner.vld import VLD, LossWeights, VLDConfig, model_loss, prediction_erro
 class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # "cuda" only when asked for; an error if there is none
+    threads: int = 1  # CPU threads for torch: these small networks run faster on one (per-op overhead dominates)
     iterations: int = 100_000  # model iterations (with the agent interleaved from agent_start on)
     agent_iterations: int = 0  # then controller-only iterations on the frozen model
     model_batch: int = 64
@@ -178,6 +179,7 @@ def train(
     if cfg.device != "cpu" and not torch.cuda.is_available():
         raise ValueError(f"device {cfg.device!r} asked for, but torch sees no CUDA device")
     device = torch.device(cfg.device)
+    torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
 
@@ -211,9 +213,8 @@ def train(
 
     # Resume. A run may go on with more iterations of either phase or on another device; any other change
     # makes another run.
-    same_run = {
-        k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("iterations", "agent_iterations", "device")
-    }
+    resumable = ("iterations", "agent_iterations", "device", "threads")
+    same_run = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in resumable}
     ckpt_path, config_text = out_dir / "checkpoint.pt", json.dumps(same_run, sort_keys=True)
     start, last_good = 0, "none yet"
     if ckpt_path.exists():

@@ -32,6 +32,11 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
 
 
 def configs_of(args: argparse.Namespace) -> list[str]:
+    """The drone configurations of --config, once the shared flight options have been checked."""
+    if args.controller not in ("pid", "explore") and ":" not in args.controller:
+        from learner.controller import load_controller
+
+        load_controller(args.controller)  # a missing or foreign file fails here, not in every flight
     configs = [c.strip() for c in args.config.split(",") if c.strip()]
     bad = [c for c in configs if c not in CONFIGS]
     if bad:
