@@ -29,6 +29,7 @@ class DataConfig:
     window: int = 40  # steps per training window (the paper: 40 to 80)
     val_fraction: float = 0.2  # whole episodes held out for validation
     relabel_prob: float = 0.5  # chance a window's goal is replaced by a random one
+    near_goal_m: float = 0.5  # the reward head's own fit draws half its goals within this distance of the drone
     goal_low: tuple[float, float, float] = (-1.0, -1.0, 0.5)  # box random goals are drawn from, cage frame, m
     goal_high: tuple[float, float, float] = (1.0, 1.0, 1.5)
     goal_scale: float = 2.0  # m; goal positions are divided by it before they enter a network
@@ -104,6 +105,9 @@ class Windows:
             "prev": acts[:-1],
             "goal": goal_features(goal_pose, self.cfg.goal_scale),
             "r": (r * self.cfg.reward_scale).astype(np.float32),
+            # What a reward for another goal is recomputed from: mocap truth and the goal's orientation.
+            "truth": np.concatenate([ep.position[start:stop], ep.velocity[start:stop], ep.yaw[start:stop, None]], 1),
+            "goal_quat": np.ascontiguousarray(goal_pose[:, 3:], dtype=np.float32),
         }
 
     def sample(self, batch: int, rng: np.random.Generator) -> dict[str, np.ndarray]:

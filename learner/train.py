@@ -32,11 +32,21 @@ from tqdm import tqdm
 
 from learner.config import from_dict
 from learner.controller import atomic_torch_save, save_controller
-from learner.data import ACT_DIM, GOAL_DIM, DataConfig, Windows, estimate_action_delay, split_episodes
+from learner.data import (
+    ACT_DIM,
+    GOAL_DIM,
+    DataConfig,
+    Windows,
+    estimate_action_delay,
+    goal_features,
+    goal_yaw,
+    split_episodes,
+)
 from learner.episode import CHANNELS, SUB_ACTIONS, load_folder
 from learner.figures import column_index, plot_predictions
 from learner.mbac import AgentConfig, Policy, Value, actor_gradients, agent_losses, polyak
-from learner.vld import VLD, LossWeights, VLDConfig, model_loss, prediction_errors
+from learner.reward import reward
+from learner.vld import VLD, LossWeights, VLDConfig, gaussian_nll, model_loss, prediction_errors
 
 
 @dataclass
@@ -46,6 +56,8 @@ class TrainConfig:
     threads: int = 1  # CPU threads for torch: these small networks run faster on one (per-op overhead dominates)
     iterations: int = 100_000  # model iterations (with the agent interleaved from agent_start on)
     agent_iterations: int = 0  # then controller-only iterations on the frozen model
+    reward_iterations: int = 0  # before those: the reward head alone, on the filtered pool (see fit_reward)
+    reward_batch: int = 512
     model_batch: int = 64
     model_lr: float = 3e-4
     grad_clip: float = 1.0  # gradient-norm clip for the model, the actor and the critic
@@ -76,6 +88,7 @@ CPU_BUDGET: dict[str, Any] = {
     "kl_warmup": 500,
     "agent_start": 3000,
     "agent_iterations": 6000,
+    "reward_iterations": 2000,
     "checkpoint_every": 500,
     "agent": {"horizon": 25},
 }
@@ -104,6 +117,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "tiny": {
         "iterations": 60,
         "agent_iterations": 20,
+        "reward_iterations": 10,
+        "reward_batch": 16,
         "kl_warmup": 20,
         "agent_start": 20,
         "eval_every": 20,
@@ -194,6 +209,10 @@ def train(
             f"warning: the data fits action_delay {best_delay} best, the config says {cfg.data.action_delay} "
             f"(relative residual by delay: {residuals}): check the recorder's alignment"
         )
+    yaw_settings = {e.yaw_enabled for e in episodes}
+    if len(yaw_settings) > 1:
+        raise ValueError(f"{data_dir} mixes flights with and without yaw actuation; a run trains on one setting")
+    yaw_enabled = yaw_settings.pop()
     windows, val = Windows(train_eps, cfg.data), Windows(val_eps, cfg.data).all_windows()
     val = {k: torch.from_numpy(v).to(device) for k, v in val.items()}
     obs_slices, obs_dim = episodes[0].obs_slices, windows.x[0].shape[1]
@@ -287,8 +306,10 @@ def train(
         else:
             if pool is None:
                 bar.set_description("train controller")
-                model.requires_grad_(False)
                 pool = filtered_pool(model, windows.all_windows(), device)
+                if it == cfg.iterations:  # once; a run resumed later has the fitted head in its checkpoint
+                    metrics |= fit_reward(model, pool, cfg, rng, yaw_enabled)
+                model.requires_grad_(False)
             if agent_turn:
                 step_metrics |= agent_update(pool_starts(pool, cfg.agent.batch, rng, cfg.data), it)
 
@@ -310,7 +331,8 @@ def train(
 def filtered_pool(model: VLD, windows: dict[str, np.ndarray], device: torch.device, chunk: int = 64):
     """Every step of the given windows, filtered (posterior means, so a resumed run rebuilds the same pool),
     with its committed actions and the goal's yaw features: the controller phase's imagination starts."""
-    parts: dict[str, list[torch.Tensor]] = {"z": [], "s": [], "committed": [], "goal_yaw": []}
+    parts: dict[str, list[torch.Tensor]] = {k: [] for k in ("z", "s", "committed", "goal_yaw", "a", "truth")}
+    parts["goal_quat"] = []
     for i in range(0, len(windows["x"]), chunk):
         w = {k: torch.from_numpy(v[i : i + chunk]).to(device) for k, v in windows.items()}
         out = model.filter.run(w["x"], w["u"], mean_only=True)
@@ -319,7 +341,56 @@ def filtered_pool(model: VLD, windows: dict[str, np.ndarray], device: torch.devi
         committed = torch.stack([w["prev"], w["a"]], 2).flatten(0, 1)
         parts["committed"].append(committed.view(-1, 2, SUB_ACTIONS, len(CHANNELS)))
         parts["goal_yaw"].append(w["goal"][..., 3:].flatten(0, 1))
+        for key in ("a", "truth", "goal_quat"):
+            parts[key].append(w[key].flatten(0, 1))
     return {k: torch.cat(v) for k, v in parts.items()}
+
+
+def fit_reward(
+    model: VLD, pool: dict[str, torch.Tensor], cfg: TrainConfig, rng: np.random.Generator, yaw_enabled: bool
+) -> dict[str, float]:
+    """Fit the reward head alone on the filtered pool, with goals relabelled and rewards recomputed from the
+    mocap truth: half uniform in the goal box, half within `near_goal_m` of the drone. The model phase's
+    relabelled goals are mostly far away, and there the head's error (about 0.15, a squared distance of
+    0.4 m) was as large as the reward differences that steer the last 30 cm, so the policy stopped short.
+    The filter is not touched; the z are posterior means. Returns the head's RMSE on near and far goals."""
+    head = model.reward
+    head.requires_grad_(True)
+    opt = torch.optim.Adam(head.parameters(), cfg.model_lr)
+    d = cfg.data
+
+    def batch(n: int, near: bool) -> tuple[torch.Tensor, ...]:
+        idx = rng.integers(0, len(pool["z"]), n)
+        truth = pool["truth"][idx].cpu().numpy()
+        if near:
+            offset = rng.normal(size=(n, 3))
+            offset *= d.near_goal_m * rng.random((n, 1)) / np.linalg.norm(offset, axis=1, keepdims=True)
+            pos = truth[:, :3] + offset
+        else:
+            pos = rng.uniform(d.goal_low, d.goal_high, (n, 3))
+        goal = np.concatenate([pos, pool["goal_quat"][idx].cpu().numpy()], 1).astype(np.float32)
+        acts = pool["a"][idx]
+        r = reward(truth[:, :3], pos, truth[:, 6], goal_yaw(goal), truth[:, 3:6],
+                   acts.cpu().numpy().reshape(n, SUB_ACTIONS, len(CHANNELS)), yaw_enabled)  # fmt: skip
+        dev = pool["z"].device
+        g = torch.from_numpy(goal_features(goal, d.goal_scale)).to(dev)
+        return pool["z"][idx], acts, g, torch.from_numpy(r * d.reward_scale).to(dev)
+
+    for i in range(cfg.reward_iterations):
+        z, a, g, r = batch(cfg.reward_batch, near=bool(i % 2))
+        loss = gaussian_nll(r, *model.reward_dist(z, a, g)).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(head.parameters(), cfg.grad_clip)
+        opt.step()
+    with torch.no_grad():
+        rmse = {}
+        for near in (True, False):
+            z, a, g, r = batch(4 * cfg.reward_batch, near)
+            rmse[f"reward_fit_rmse_{'near' if near else 'far'}"] = float(
+                (model.reward_mean(z, a, g) - r).pow(2).mean().sqrt()
+            )
+    return rmse
 
 
 def pool_starts(pool: dict[str, torch.Tensor], n: int, rng: np.random.Generator, data: DataConfig):

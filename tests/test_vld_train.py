@@ -104,15 +104,19 @@ def test_resuming_gives_the_same_parameters_as_an_uninterrupted_run(data, tmp_pa
         train(tiny(seed=5), data, tmp_path / "resumed", progress=False)
 
 
-def test_the_controller_phase_trains_the_policy_and_critic_on_a_frozen_model(data, tmp_path):
+def test_the_controller_phase_fits_the_reward_head_then_trains_the_agent_on_the_frozen_filter(data, tmp_path):
     run = tmp_path / "run"
     train(tiny(agent_iterations=0), data, run, progress=False)
     before = torch.load(run / "checkpoint.pt", weights_only=True)
     train(tiny(), data, run, progress=False)
     after = torch.load(run / "checkpoint.pt", weights_only=True)
     assert after["iteration"] == 30 + 20
-    for key in before["model"]:
-        torch.testing.assert_close(before["model"][key], after["model"][key], rtol=0, atol=0, msg=key)
+    for key in before["model"]:  # the filter and decoder stay as the model phase left them
+        if not key.startswith("reward."):
+            torch.testing.assert_close(before["model"][key], after["model"][key], rtol=0, atol=0, msg=key)
+    assert any(not torch.equal(before["model"][k], after["model"][k]) for k in before["model"] if "reward." in k)
+    log = [json.loads(line) for line in (run / "train_log.jsonl").read_text().splitlines()]
+    assert {"reward_fit_rmse_near", "reward_fit_rmse_far"} <= set(log[-1])
     for part in ("policy", "value", "target"):
         assert any(not torch.equal(before[part][k], after[part][k]) for k in before[part]), part
     with pytest.raises(ValueError, match="controller phase began after 30 model iterations"):
@@ -130,6 +134,27 @@ def test_a_warm_started_run_goes_on_from_the_other_runs_networks(data, tmp_path)
         torch.testing.assert_close(first["policy"][key], after["policy"][key], rtol=0, atol=0)
     moved = [float((first["model"][k] - after["model"][k]).abs().max()) for k in first["model"]]
     assert 0 < max(moved) < 0.1  # one Adam step from the first run's model, not a fresh one
+
+
+def test_the_reward_fit_brings_the_heads_error_near_the_goal_down():
+    """Latents that carry position and velocity exactly: what is left is the head's own error, near and far."""
+    cfg = tiny(reward_iterations=800, reward_batch=256, model_lr=3e-3)
+    rng = np.random.default_rng(0)
+    n = 4000
+    truth = np.c_[rng.uniform(-1, 1, (n, 2)), rng.uniform(0.3, 1.6, n), rng.normal(0, 0.3, (n, 3)), np.zeros(n)]
+    truth = truth.astype(np.float32)
+    pool = {
+        "z": torch.from_numpy(np.c_[truth[:, :3] / 2, truth[:, 3:6] / 2].astype(np.float32)),
+        "a": torch.zeros(n, 32),
+        "truth": torch.from_numpy(truth),
+        "goal_quat": torch.tensor([[1.0, 0, 0, 0]]).expand(n, 4),
+    }
+    torch.manual_seed(0)
+    model = train_mod.VLD(cfg.vld, 3, train_mod.ACT_DIM, train_mod.GOAL_DIM)
+    untrained = train_mod.fit_reward(model, pool, tiny(reward_iterations=0), np.random.default_rng(1), False)
+    fitted = train_mod.fit_reward(model, pool, cfg, np.random.default_rng(1), False)
+    assert fitted["reward_fit_rmse_near"] < 0.25 * untrained["reward_fit_rmse_near"], (untrained, fitted)
+    assert fitted["reward_fit_rmse_far"] < 0.25 * untrained["reward_fit_rmse_far"]
 
 
 def test_relabelled_goals_come_with_the_reward_recomputed_from_the_truth():
