@@ -45,7 +45,9 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
         assert log and log[-1]["iteration"] == iterations
     second = torch.load(out / "train_r1" / "checkpoint.pt", weights_only=True)
     assert json.loads(second["config"])["kl_warmup"] == 1  # a later round's KL is at full weight at once
-    assert (out / "models" / "mocapvel-yaw-off.pt").stat().st_size > 1000
+    published = torch.load(out / "models" / "mocapvel-yaw-off.pt", weights_only=True)
+    assert published["provenance"]["model_steps"] == sum(len(e) for e in episodes)
+    assert "reproduce" in published["provenance"]["command"]
     for name in ("eval_learnt", "eval_pid"):
         assert "| MocapVel |" in (out / name / "report.md").read_text()
     stages = json.loads((out / "stages.json").read_text())

@@ -21,11 +21,15 @@ import sys
 import time
 from pathlib import Path
 
+import torch
+
 from harness.collection import collect
 from harness.evaluate import plan, run_all
 from harness.report import write_report
 from harness.scenarios import load_scenario
-from learner.episode import atomic_write
+from learner.controller import atomic_torch_save
+from learner.episode import STEP_S, atomic_write, read_index
+from learner.recorder import code_version
 from learner.streams import CONFIGS
 from learner.train import PRESETS, load_config, train
 
@@ -74,6 +78,17 @@ class Stages:
         print(f"[{name}] {self.done[name]:.0f} s", flush=True)
 
 
+def publish(controller: Path, model: Path, data: Path, command: str) -> None:
+    """Copy a trained controller (its onboard parts only) to `model`, with what it was trained on: the data
+    budget, the command and the code version."""
+    ckpt = torch.load(controller, map_location="cpu", weights_only=True)
+    steps = sum(e["steps"] for e in read_index(data).values())
+    ckpt["provenance"] = {"command": command, "code_version": code_version(), "episodes": len(read_index(data)),
+                          "model_steps": steps, "flight_minutes": round(steps * STEP_S / 60, 2)}  # fmt: skip
+    model.parent.mkdir(parents=True, exist_ok=True)
+    atomic_torch_save(ckpt, model)
+
+
 def run(args: argparse.Namespace) -> int:
     if not 0 < args.pid_minutes <= args.total_minutes:
         raise ValueError(f"--pid-minutes {args.pid_minutes} must be in (0, --total-minutes {args.total_minutes}]")
@@ -115,8 +130,7 @@ def run(args: argparse.Namespace) -> int:
         if r < args.rounds and per_round > 0:
             stages.run(f"collect_r{r + 1}", collect_with(str(controller), per_round, f"policy{r + 1}"))
     model = out / "models" / f"{args.config}-yaw-{args.yaw}.pt"
-    model.parent.mkdir(exist_ok=True)
-    atomic_write(model, lambda fh: fh.write(controller.read_bytes()))
+    publish(controller, model, data, "flyhil " + shlex.join(sys.argv[1:]))
 
     def evaluate() -> None:
         for name, spec in (("learnt", str(model)), ("pid", "pid")):
