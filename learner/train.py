@@ -330,9 +330,11 @@ def train(
 @torch.no_grad()
 def filtered_pool(model: VLD, windows: dict[str, np.ndarray], device: torch.device, chunk: int = 64):
     """Every step of the given windows, filtered (posterior means, so a resumed run rebuilds the same pool),
-    with its committed actions and the goal's yaw features: the controller phase's imagination starts."""
-    parts: dict[str, list[torch.Tensor]] = {k: [] for k in ("z", "s", "committed", "goal_yaw", "a", "truth")}
-    parts["goal_quat"] = []
+    with its committed actions and the goal's yaw features (the controller phase's imagination starts), and
+    the action flown, the mocap truth and the goal's orientation (what fit_reward recomputes rewards from)."""
+    parts: dict[str, list[torch.Tensor]] = {
+        k: [] for k in ("z", "s", "committed", "goal_yaw", "a", "truth", "goal_quat")
+    }
     for i in range(0, len(windows["x"]), chunk):
         w = {k: torch.from_numpy(v[i : i + chunk]).to(device) for k, v in windows.items()}
         out = model.filter.run(w["x"], w["u"], mean_only=True)

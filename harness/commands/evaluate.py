@@ -15,6 +15,8 @@ from harness.evaluate import Job, plan, run_all
 from harness.randomisation import load_randomisation
 from harness.report import write_report
 from harness.scenarios import load_scenario
+from learner.control import ControlLimits
+from learner.onboard import make_controller
 from learner.streams import CONFIGS
 
 
@@ -33,10 +35,10 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
 
 def configs_of(args: argparse.Namespace) -> list[str]:
     """The drone configurations of --config, once the shared flight options have been checked."""
-    if args.controller not in ("pid", "explore") and ":" not in args.controller:
-        from learner.controller import load_controller
-
-        load_controller(args.controller)  # a missing or foreign file fails here, not in every flight
+    try:  # a bad spec or file fails here, not in every flight
+        make_controller(args.controller, {}, ControlLimits(), args.seed)
+    except (ImportError, AttributeError) as e:
+        raise ValueError(f"--controller {args.controller!r}: {e}") from e
     configs = [c.strip() for c in args.config.split(",") if c.strip()]
     bad = [c for c in configs if c not in CONFIGS]
     if bad:

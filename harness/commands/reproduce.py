@@ -82,8 +82,9 @@ def publish(controller: Path, model: Path, data: Path, command: str) -> None:
     """Copy a trained controller (its onboard parts only) to `model`, with what it was trained on: the data
     budget, the command and the code version."""
     ckpt = torch.load(controller, map_location="cpu", weights_only=True)
-    steps = sum(e["steps"] for e in read_index(data).values())
-    ckpt["provenance"] = {"command": command, "code_version": code_version(), "episodes": len(read_index(data)),
+    index = read_index(data)
+    steps = sum(e["steps"] for e in index.values())
+    ckpt["provenance"] = {"command": command, "code_version": code_version(), "episodes": len(index),
                           "model_steps": steps, "flight_minutes": round(steps * STEP_S / 60, 2)}  # fmt: skip
     model.parent.mkdir(parents=True, exist_ok=True)
     atomic_torch_save(ckpt, model)
