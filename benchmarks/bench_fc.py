@@ -2,7 +2,10 @@
 
 Both fly the same hover in one process on one core: the FC armed in angle mode at centre stick with an MSP
 SET_RAW_RC frame every 20 ms through the in-process 115200-baud pipe, the bare sim at its
-trimmed hover command. Prints medians of several repeats, one figure per line.
+trimmed hover command. Their repeats alternate, so that both see the same load on a shared machine.
+Prints medians of the repeats, one figure per line, and the median of the per-repeat ratio FC / bare sim.
+
+The FC's 2 kHz hot path and the IMU's sampling are compiled (harness/fc/_loop.c, harness/imu/_sample.c).
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from __future__ import annotations
 import statistics
 import struct
 import time
+from collections.abc import Callable
 
 from harness.fc.board import Board
 from harness.fc.transport import LinkPipe
@@ -17,7 +21,7 @@ from harness.sim import Sim, SimConfig, Start, trim_hover_command
 from learner.msp import MspFrame, encode
 from learner.msp.commands import MSP_SET_RAW_RC
 
-REPEATS = 5
+REPEATS = 9
 STEPS = 4000  # 2 s simulated per repeat
 FRAME_EVERY = 40  # 20 ms: 3.5 serves one MSP command per 10 ms, so this leaves room for requests
 
@@ -26,7 +30,8 @@ def rc_frame(aux1: int) -> bytes:
     return encode(MspFrame(MSP_SET_RAW_RC, struct.pack("<8H", 1500, 1500, 1500, 1500, aux1, 1500, 1500, 1500)))
 
 
-def bench_fc() -> float:
+def fc_flight() -> Callable[[], float]:
+    """Boot, calibrate, arm and take off; returns a function that flies STEPS more and returns the seconds taken."""
     sim = Sim(SimConfig(dt_s=0.0005))
     sim.reset(Start())
     board = Board(sim)
@@ -49,33 +54,48 @@ def bench_fc() -> float:
         if k % FRAME_EVERY == 0:
             pipe.write(frame)
         board.step()
-    times = []
-    for _ in range(REPEATS):
+
+    def fly() -> float:
         t0 = time.perf_counter()
         for k in range(STEPS):
             if k % FRAME_EVERY == 0:
                 pipe.write(frame)
             board.step()
             pipe.read()
-        times.append(time.perf_counter() - t0)
-    return STEPS * 0.0005 / statistics.median(times)
+        return time.perf_counter() - t0
+
+    return fly
 
 
-def bench_sim() -> float:
+def sim_flight() -> Callable[[], float]:
+    """The bare sim hovering at its trimmed command; returns a function that flies STEPS and times them."""
     sim = Sim(SimConfig(dt_s=0.0005))
     u = (trim_hover_command(sim),) * 4
     sim.reset(Start(position_m=(0.0, 0.0, 1.0), rotor_speed_rad_s=sim.hover_rotor_speed()))
-    times = []
-    for _ in range(REPEATS):
+
+    def fly() -> float:
         t0 = time.perf_counter()
         for _ in range(STEPS):
             sim.step(u)
-        times.append(time.perf_counter() - t0)
-    return STEPS * 0.0005 / statistics.median(times)
+        return time.perf_counter() - t0
+
+    return fly
+
+
+def bench_fc(repeats: int = REPEATS) -> tuple[float, float, float]:
+    """(FC real-time factor, bare sim real-time factor, median per-repeat ratio of the two)."""
+    fc, bare = fc_flight(), sim_flight()
+    fc_s, sim_s = [], []
+    for _ in range(repeats):
+        fc_s.append(fc())
+        sim_s.append(bare())
+    simulated = STEPS * 0.0005
+    ratios = [s / f for f, s in zip(fc_s, sim_s, strict=True)]
+    return simulated / statistics.median(fc_s), simulated / statistics.median(sim_s), statistics.median(ratios)
 
 
 if __name__ == "__main__":
-    fc = bench_fc()
-    bare = bench_sim()
+    fc, bare, ratio = bench_fc()
     print(f"fc_realtime_factor {fc:.1f}")
     print(f"sim_realtime_factor {bare:.1f}")
+    print(f"fc_over_sim_ratio {ratio:.2f}")

@@ -58,7 +58,7 @@ def main() -> None:
     for _ in range(args.repeats):
         loops.append(loop_rtf("mocapvel", args.seconds))
         lidar.append(loop_rtf("lidarvel", args.seconds))
-        fcs.append(bench_fc())
+        fcs.append(bench_fc(repeats=3)[0])
     print(f"loop_realtime_factor {statistics.median(loops):.1f}")
     print(f"loop_lidar_realtime_factor {statistics.median(lidar):.1f}")
     print(f"fc_realtime_factor {statistics.median(fcs):.1f}")

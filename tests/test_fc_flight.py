@@ -93,7 +93,7 @@ def test_yaw_rate_at_full_stick(hovering: Rig) -> None:
 
 
 def test_mixer_table_matches_hand_written_rows() -> None:
-    # _pid_and_mix writes MIXER_QUADX out by hand; roll + on the left motors, pitch + on the rear, yaw props-in.
+    # _loop.c (pid_and_mix) writes MIXER_QUADX out by hand; roll + on the left motors, pitch + on the rear, props in.
     assert MIXER_QUADX == ((1, -1, 1, -1), (1, -1, -1, 1), (1, 1, 1, 1), (1, 1, -1, -1))
 
 

@@ -22,6 +22,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from harness.fc import boxes as bx
+from harness.fc._loop import Core
+from harness.fc._loop import apply_betaflight_rates as apply_betaflight_rates  # re-exported
 from harness.fc.config import FcConfig
 from harness.imu.icm20602 import (
     ACCEL_CONFIG,
@@ -62,7 +64,7 @@ ACC_CALIBRATING_CYCLES = 400
 UART_RX_BUFFER_SIZE = 256
 BATTERY_TASK_DIVIDER = 40  # 50 Hz
 # QUAD X, props in: {throttle, roll, pitch, yaw} for M1 rear right, M2 front right, M3 rear left, M4 front left.
-# _pid_and_mix writes these rows out by hand; a test checks it against this table.
+# _loop.c (pid_and_mix) writes these rows out by hand; a test checks it against this table.
 MIXER_QUADX = ((1.0, -1.0, 1.0, -1.0), (1.0, -1.0, -1.0, 1.0), (1.0, 1.0, 1.0, 1.0), (1.0, 1.0, -1.0, -1.0))
 
 # Failsafe phases (flight/failsafe.h).
@@ -78,24 +80,17 @@ def pt1_gain(cutoff_hz: float, dt_s: float) -> float:
     return dt_s / (rc + dt_s)
 
 
-def apply_betaflight_rates(rc_command_f: float, rc_rate: int, rc_expo: int, super_rate: int) -> float:
-    """calculateSetpointRate for one axis: stick deflection in [-1, 1] -> deg/s."""
-    x = rc_command_f
-    ax = abs(x)
-    if rc_expo:
-        e = rc_expo / 100.0
-        x = x * ax * ax * ax * e + x * (1.0 - e)
-    rate = rc_rate / 100.0
-    if rate > 2.0:
-        rate += 14.54 * (rate - 2.0)
-    angle_rate = 200.0 * rate * x
-    # Clamps spelt as min(max()) evaluates them (see _pid_and_mix): this runs at 2 kHz while RC interpolates.
-    if super_rate:
-        factor = 1.0 - ax * super_rate / 100.0
-        factor = 0.01 if factor < 0.01 else factor
-        angle_rate *= 1.0 / (1.0 if factor > 1.0 else factor)
-    angle_rate = -1998.0 if angle_rate < -1998.0 else angle_rate
-    return 1998.0 if angle_rate > 1998.0 else angle_rate
+class _OnCore:
+    """An attribute of the FC kept in its compiled core (_loop.c), read and, where the core allows, written."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, fc: FlightController, owner: type | None = None) -> object:
+        return getattr(fc._core, self.name)
+
+    def __set__(self, fc: FlightController, value: object) -> None:
+        setattr(fc._core, self.name, value)
 
 
 @dataclass(frozen=True)
@@ -120,6 +115,22 @@ class SerialPort:
 class FlightController:
     """Betaflight 3.5.7 in angle mode on a CLRACING F7 with an ICM-20602 on SPI1, MSP on UART1."""
 
+    armed = _OnCore()
+    angle_mode = _OnCore()
+    horizon_mode = _OnCore()
+    gyro_zero = _OnCore()  # gyro calibration, counts
+    gyro_adcf = _OnCore()  # filtered gyro, deg/s
+    acc_adc = _OnCore()  # accelerometer less its zero, counts
+    q = _OnCore()  # attitude quaternion w x y z, body -> earth
+    r_mat = _OnCore()
+    attitude = _OnCore()  # roll, pitch (decideg), yaw (decideg 0..3599)
+    small_angle = _OnCore()  # tilt within small_angle
+    rc_command = _OnCore()
+    setpoint_rate = _OnCore()  # deg/s
+    pid_i = _OnCore()
+    pid_sum = _OnCore()
+    motor = _OnCore()  # motor outputs, DShot values or PWM us
+
     def __init__(self, config: FcConfig, spi: SpiDev, battery: Callable[[], Battery], port: SerialPort | None = None):
         from harness.fc.msp import MspHandler  # msp.py reads this module's state; imported here to avoid a cycle
 
@@ -141,27 +152,8 @@ class FlightController:
         self._acc_tx = [ACCEL_XOUT_H | READ] + [0] * 6
         self._unpack3 = struct.Struct(">3h").unpack_from
         self.gyro_detected = self._gyro_init()
-        self.gyro_zero = [0.0, 0.0, 0.0]
-        self.gyro_adc = [0, 0, 0]  # raw counts minus zero
-        self.gyro_adcf = [0.0, 0.0, 0.0]  # filtered, deg/s
-        self._gyro_lpf1 = [0.0, 0.0, 0.0]
-        self._k_gyro1 = pt1_gain(c.gyro_lowpass_hz, dt)
-        self._k_gyro2 = pt1_gain(c.gyro_lowpass2_hz, dt)
         self._gyro_cal_cycles = c.gyro_calib_duration * 10_000 // PID_LOOP_US
         self._gyro_cal = self._new_gyro_cal()
-        self.acc_adc = [0, 0, 0]
-        self.acc_zero = list(c.acc_calibration) if c.acc_calibration is not None else [0, 0, 0]
-        self._acc_cal = [0, 0, 0, 0] if c.acc_calibration is None else None  # x, y, z sums, count
-        self._acc_biquad = [self._biquad_lpf(c.acc_lpf_hz, 2 * dt) for _ in range(3)]
-        self._gyro_sum = [0.0, 0.0, 0.0, 0]
-        self._acc_sum = [0, 0, 0, 0]
-
-        # Attitude (imu.c): quaternion body -> earth, rotation matrix, Euler angles in decidegrees.
-        self.q = [1.0, 0.0, 0.0, 0.0]
-        self.r_mat = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-        self.attitude = [0, 0, 0]  # roll, pitch (decideg), yaw (decideg 0..3599)
-        self.small_angle = True
-        self._small_angle_cos_z = math.cos(math.radians(c.small_angle))
 
         # RX (rx/msp.c, rx/rx.c).
         self.channel_count = MAX_SUPPORTED_RC_CHANNEL_COUNT
@@ -180,9 +172,6 @@ class FlightController:
         # Modes, arming, failsafe.
         self.mode_ranges = list(c.mode_ranges) + [None] * (20 - len(c.mode_ranges))
         self.rc_mode_active: set[int] = set()  # permanent ids of boxes whose range is active
-        self.armed = False
-        self.angle_mode = False
-        self.horizon_mode = False
         self.arming_disable_flags = bx.ARMING_DISABLED_BOOT_GRACE_TIME | bx.ARMING_DISABLED_CALIBRATING
         self._had_rx = False
         self._rc_disarm_ticks = 0
@@ -201,52 +190,61 @@ class FlightController:
         self._receiving_rx_data_period_preset_ms = 0
         self._throttle_low_period_ms = 0
 
-        # RC commands and setpoints (fc/fc_rc.c), with 3.5's default RC interpolation on R, P, Y and T.
+        # RC commands (fc/fc_rc.c): 3.5's default RC interpolation on R, P, Y and T runs in the core.
         self._lookup_throttle_rc = self._throttle_lookup()
-        self.rc_command = [0.0, 0.0, 0.0, float(PWM_RANGE_MIN)]
-        self._rc_command_target = [0.0, 0.0, 0.0, float(PWM_RANGE_MIN)]
-        self._rc_step = [0.0, 0.0, 0.0, 0.0]
-        self._interp_steps = 0
-        self.rc_deflection = [0.0, 0.0, 0.0]
-        self.setpoint_rate = [0.0, 0.0, 0.0]
-
-        # PID (flight/pid.c): 3.5's gain scaling.
-        pids = (c.pid_roll, c.pid_pitch, c.pid_yaw)
-        self._kp = [0.032029 * p[0] for p in pids]
-        self._ki = [0.244381 * p[1] for p in pids]
-        self._kd = [0.000529 * p[2] for p in pids]
-        self._kf = [0.013754 * p[3] for p in pids]
-        self._level_gain = c.pid_level[0] / 10.0
-        self._horizon_gain = c.pid_level[1] / 10.0
-        self._iterm_windup_point_inv = 1.0 / (1.0 - c.iterm_windup / 100.0)
-        self._k_dterm1 = pt1_gain(c.dterm_lowpass_hz, dt)
-        self._k_dterm2 = pt1_gain(c.dterm_lowpass2_hz, dt)
-        self.pid_i = [0.0, 0.0, 0.0]
-        self.pid_sum = [0.0, 0.0, 0.0]
-        self._dterm_lpf1 = [0.0, 0.0, 0.0]
-        self._dterm_prev = [0.0, 0.0, 0.0]
-        self._prev_setpoint = [0.0, 0.0, 0.0]
 
         # Mixer and motors (flight/mixer.c).
         self._dshot = c.motor_pwm_protocol.startswith("DSHOT")
         if self._dshot:
-            self.motor_output_low = DSHOT_MIN_THROTTLE + (DSHOT_MAX_THROTTLE - DSHOT_MIN_THROTTLE) * (
+            motor_output_low = DSHOT_MIN_THROTTLE + (DSHOT_MAX_THROTTLE - DSHOT_MIN_THROTTLE) * (
                 c.dshot_idle_value / 10000.0
             )
-            self.motor_output_high = float(DSHOT_MAX_THROTTLE)
-            self.disarm_motor_output = float(DSHOT_DISARM_COMMAND)
+            motor_output_high, disarm_motor_output = float(DSHOT_MAX_THROTTLE), float(DSHOT_DISARM_COMMAND)
         else:
-            self.motor_output_low = float(c.min_throttle)
-            self.motor_output_high = float(c.max_throttle)
-            self.disarm_motor_output = float(c.min_command)
-        self.motor = [self.disarm_motor_output] * 4
-        self.motor_mix_range = 0.0
-        self._throttle_limit = (
+            motor_output_low, motor_output_high = float(c.min_throttle), float(c.max_throttle)
+            disarm_motor_output = float(c.min_command)
+        throttle_limit = (
             c.throttle_limit_percent / 100.0
             if c.throttle_limit_type != "OFF" and c.throttle_limit_percent < 100
             else 1.0
         )
-        self._throttle_clip = c.throttle_limit_type == "CLIP"
+
+        # The 2 kHz hot path (gyro and acc filters, attitude, setpoints, PID with 3.5's gain scaling, mixer) is
+        # compiled: _loop.c. Its state is read through the attributes declared on the class below.
+        pids = (c.pid_roll, c.pid_pitch, c.pid_yaw)
+        self._core = Core(
+            dt=dt,
+            k_gyro1=pt1_gain(c.gyro_lowpass_hz, dt),
+            k_gyro2=pt1_gain(c.gyro_lowpass2_hz, dt),
+            gyro_scale=GYRO_SCALE,
+            acc_biquad=self._biquad_lpf(c.acc_lpf_hz, 2 * dt),
+            acc_zero=c.acc_calibration,
+            kp=[0.032029 * p[0] for p in pids],
+            ki=[0.244381 * p[1] for p in pids],
+            kd=[0.000529 * p[2] for p in pids],
+            kf=[0.013754 * p[3] for p in pids],
+            level_gain=c.pid_level[0] / 10.0,
+            horizon_gain=c.pid_level[1] / 10.0,
+            iterm_windup_point_inv=1.0 / (1.0 - c.iterm_windup / 100.0),
+            k_dterm1=pt1_gain(c.dterm_lowpass_hz, dt),
+            k_dterm2=pt1_gain(c.dterm_lowpass2_hz, dt),
+            tpa_breakpoint=c.tpa_breakpoint,
+            tpa_rate=c.tpa_rate,
+            level_limit=c.level_limit,
+            trim_pitch=c.acc_trim[0],
+            trim_roll=c.acc_trim[1],
+            iterm_limit=c.iterm_limit,
+            pidsum_limit=c.pidsum_limit,
+            pidsum_limit_yaw=c.pidsum_limit_yaw,
+            mincheck=c.mincheck,
+            throttle_limit=throttle_limit,
+            motor_output_low=motor_output_low,
+            motor_output_high=motor_output_high,
+            disarm_motor_output=disarm_motor_output,
+            small_angle_cos_z=math.cos(math.radians(c.small_angle)),
+            flags=(c.throttle_limit_type == "CLIP", c.airmode, self._dshot),
+            rates=(*c.rc_rates, *c.rc_expo, *c.rates),
+        )
 
         # Serial (MSP) and battery.
         self._uart_rx = bytearray()
@@ -284,13 +282,13 @@ class FlightController:
 
     @staticmethod
     def _biquad_lpf(cutoff_hz: float, dt_s: float) -> list[float]:
-        """biquadFilterInitLPF (Butterworth, Q = 1/sqrt 2): coefficients b0 b1 b2 a1 a2 and state x1 x2 y1 y2."""
+        """biquadFilterInitLPF (Butterworth, Q = 1/sqrt 2): coefficients b0 b1 b2 a1 a2."""
         omega = 2.0 * math.pi * cutoff_hz * dt_s
         sn, cs = math.sin(omega), math.cos(omega)
         alpha = sn / (2.0 * (1.0 / math.sqrt(2.0)))
         a0 = 1.0 + alpha
         b0 = (1.0 - cs) / 2.0 / a0
-        return [b0, 2 * b0, b0, -2.0 * cs / a0, (1.0 - alpha) / a0, 0.0, 0.0, 0.0, 0.0]
+        return [b0, 2 * b0, b0, -2.0 * cs / a0, (1.0 - alpha) / a0]
 
     def _gyro_calibrate(self, raw: tuple[int, int, int]) -> None:
         """performGyroCalibration: average the raw gyro at rest; too much motion restarts it."""
@@ -310,97 +308,9 @@ class FlightController:
         self.gyro_zero = [cal[1][i] / n for i in range(3)]
         self._gyro_cal = None
 
-    def _acc_update(self) -> None:
-        """accUpdate at 1 kHz: raw read, 10 Hz biquad, calibration, zero offset, accumulate for the attitude."""
-        raw = self._unpack3(bytes(self._spi.xfer2(self._acc_tx)), 1)
-        adc = self.acc_adc
-        for i, f in enumerate(self._acc_biquad):
-            x = raw[i]
-            y = f[0] * x + f[1] * f[5] + f[2] * f[6] - f[3] * f[7] - f[4] * f[8]
-            f[6], f[5], f[8], f[7] = f[5], x, f[7], y
-            adc[i] = round(y)
-        cal = self._acc_cal
-        if cal is not None:
-            if self.loop >= 1000:  # let the 10 Hz filter settle for 0.5 s before averaging
-                for i in range(3):
-                    cal[i] += adc[i]
-                cal[3] += 1
-                if cal[3] == ACC_CALIBRATING_CYCLES:
-                    self.acc_zero = [(cal[i] + 200) // 400 for i in range(3)]
-                    self.acc_zero[2] -= ACC_1G
-                    self._acc_cal = None
-            return
-        z = self.acc_zero
-        s = self._acc_sum
-        x, y, w = adc[0] - z[0], adc[1] - z[1], adc[2] - z[2]
-        adc[0], adc[1], adc[2] = x, y, w
-        s[0] += x
-        s[1] += y
-        s[2] += w
-        s[3] += 1
-
     @property
     def calibrating(self) -> bool:
-        return self._gyro_cal is not None or self._acc_cal is not None
-
-    # -- attitude (imu.c) ----------------------------------------------------------------------------
-    def _attitude_update(self) -> None:
-        """imuCalculateEstimatedAttitude: Mahony filter on the averaged gyro and accelerometer, 500 Hz."""
-        gs, acs = self._gyro_sum, self._acc_sum
-        if gs[3] == 0:
-            return
-        d2r = math.pi / 180.0
-        gx, gy, gz = gs[0] / gs[3] * d2r, gs[1] / gs[3] * d2r, gs[2] / gs[3] * d2r
-        dt = gs[3] * self._dt
-        self._gyro_sum = [0.0, 0.0, 0.0, 0]
-        use_acc = False
-        if acs[3]:
-            ax, ay, az = acs[0] / acs[3], acs[1] / acs[3], acs[2] / acs[3]
-            self._acc_sum = [0, 0, 0, 0]
-            mag = (ax * ax + ay * ay + az * az) * 100 / (ACC_1G * ACC_1G)
-            use_acc = 81 < mag < 121  # accept 0.9 g .. 1.1 g only
-        # imuUseFastGains: 10x the gain while disarmed in the first 20 s, to converge after boot.
-        kp = 0.25 * (10.0 if not self.armed and self.time_us < 20_000_000 else 1.0)
-        r = self.r_mat
-        if use_acc:
-            norm = 1.0 / math.sqrt(ax * ax + ay * ay + az * az)
-            ax, ay, az = ax * norm, ay * norm, az * norm
-            ex = ay * r[2][2] - az * r[2][1]
-            ey = az * r[2][0] - ax * r[2][2]
-            ez = ax * r[2][1] - ay * r[2][0]
-            gx += kp * ex
-            gy += kp * ey
-            gz += kp * ez
-        gx *= 0.5 * dt
-        gy *= 0.5 * dt
-        gz *= 0.5 * dt
-        w, x, y, z = self.q
-        w, x, y, z = (
-            w - x * gx - y * gy - z * gz,
-            x + w * gx + y * gz - z * gy,
-            y + w * gy - x * gz + z * gx,
-            z + w * gz + x * gy - y * gx,
-        )
-        n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w * n, x * n, y * n, z * n
-        self.q = [w, x, y, z]
-        xx, yy, zz = x * x, y * y, z * z
-        xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-        self.r_mat = r = [
-            [1 - 2 * yy - 2 * zz, 2 * (xy - wz), 2 * (xz + wy)],
-            [2 * (xy + wz), 1 - 2 * xx - 2 * zz, 2 * (yz - wx)],
-            [2 * (xz - wy), 2 * (yz + wx), 1 - 2 * xx - 2 * yy],
-        ]
-        k = 1800.0 / math.pi
-        yaw = round(-math.atan2(r[1][0], r[0][0]) * k)
-        sin_pitch = -r[2][0]
-        sin_pitch = sin_pitch if sin_pitch < 1.0 else 1.0  # max(-1.0, min(1.0, x)) as the builtins do it
-        self.attitude = [
-            round(math.atan2(r[2][1], r[2][2]) * k),
-            round((0.5 * math.pi - math.acos(sin_pitch if sin_pitch > -1.0 else -1.0)) * k),
-            yaw + 3600 if yaw < 0 else yaw,
-        ]
-        self.small_angle = r[2][2] > self._small_angle_cos_z
+        return self._gyro_cal is not None or self._core.acc_calibrating
 
     # -- RX, modes, arming, failsafe -----------------------------------------------------------------
     def rx_msp_frame_receive(self, channels: list[int]) -> None:
@@ -658,7 +568,7 @@ class FlightController:
     def _update_rc_commands(self) -> None:
         """updateRcCommands, then arm RC interpolation towards the new values over the measured frame interval."""
         c = self.config
-        target = self._rc_command_target
+        target = [0.0, 0.0, 0.0, 0.0]
         for axis in range(3):
             tmp = min(abs(self.rc_data[axis] - c.midrc), 500)
             if axis == YAW:
@@ -669,24 +579,7 @@ class FlightController:
         t3 = tmp // 100
         lut = self._lookup_throttle_rc
         target[THROTTLE] = float(lut[t3] + (tmp - t3 * 100) * (lut[min(t3 + 1, 11)] - lut[t3]) // 100)
-        steps = self.rx_refresh_rate_us // PID_LOOP_US
-        if target == self.rc_command:
-            self._interp_steps = 0
-        elif steps > 1:
-            self._interp_steps = steps
-            self._rc_step = [(target[i] - self.rc_command[i]) / steps for i in range(4)]
-        else:
-            self.rc_command = list(target)
-            self._interp_steps = 0
-            self._update_setpoints()
-
-    def _update_setpoints(self) -> None:
-        c = self.config
-        for axis in (0, 1, 2):
-            d = self.rc_command[axis] / 500.0
-            self.rc_deflection[axis] = d
-            if axis == YAW or not self.angle_mode:  # angle mode uses only the deflection on roll and pitch
-                self.setpoint_rate[axis] = apply_betaflight_rates(d, c.rc_rates[axis], c.rc_expo[axis], c.rates[axis])
+        self._core.rc_target(target, self.rx_refresh_rate_us // PID_LOOP_US)
 
     # -- serial / battery ----------------------------------------------------------------------------
     def _serial_task(self) -> None:
@@ -716,178 +609,28 @@ class FlightController:
         loop = self.loop
         self.loop = loop + 1
         self.time_us = loop * PID_LOOP_US
+        core = self._core
+        spi = self._spi
 
-        # Gyro: 6-byte burst from GYRO_XOUT_H, calibrated zero removed, PT1 100 Hz then PT1 300 Hz.
-        raw = self._unpack3(bytes(self._spi.xfer2(self._gyro_tx)), 1)
+        # Gyro: 6-byte burst from GYRO_XOUT_H; the core removes the calibrated zero, then PT1 100 Hz, PT1 300 Hz.
+        rx = spi.xfer2(self._gyro_tx)
         if self._gyro_cal is not None:
-            self._gyro_calibrate(raw)
-        z = self.gyro_zero
-        f1 = self._gyro_lpf1
-        gf = self.gyro_adcf
-        k1, k2 = self._k_gyro1, self._k_gyro2
-        gs = self._gyro_sum
-        x, y, zz = raw
-        f1[0] += k1 * ((x - z[0]) * GYRO_SCALE - f1[0])
-        f1[1] += k1 * ((y - z[1]) * GYRO_SCALE - f1[1])
-        f1[2] += k1 * ((zz - z[2]) * GYRO_SCALE - f1[2])
-        gf[0] += k2 * (f1[0] - gf[0])
-        gf[1] += k2 * (f1[1] - gf[1])
-        gf[2] += k2 * (f1[2] - gf[2])
-        gs[0] += gf[0]
-        gs[1] += gf[1]
-        gs[2] += gf[2]
-        gs[3] += 1
-
+            self._gyro_calibrate(self._unpack3(bytes(rx), 1))
+        core.gyro(rx)
+        # accUpdate at 1 kHz: 10 Hz biquad, calibration, zero offset, accumulated for the attitude.
         if loop & 1 == 0:
-            self._acc_update()
+            core.acc(spi.xfer2(self._acc_tx), loop)
+        # imuCalculateEstimatedAttitude at 500 Hz: Mahony filter on the averaged gyro and accelerometer.
         if loop & 3 == 0:
-            self._attitude_update()
+            core.attitude_update(self.time_us)
         if self._rx_update_check():
             self._process_rx()
         if loop % self._serial_divider == 0:
             self._serial_task()
         if loop % BATTERY_TASK_DIVIDER == 0:
             self._battery_task()
-
-        # RC interpolation: one step towards the latest frame's rcCommand per PID loop.
-        if self._interp_steps > 0:
-            self._interp_steps -= 1
-            rc, st = self.rc_command, self._rc_step
-            for i in range(4):
-                rc[i] += st[i]
-            if self._interp_steps == 0:
-                self.rc_command = list(self._rc_command_target)
-            self._update_setpoints()
-
-        return self._pid_and_mix()
-
-    def _pid_and_mix(self) -> tuple[float, float, float, float]:
-        """pidController then mixTable. Written for speed: it runs 2000 times per simulated second.
-
-        Clamps are written as conditionals, not min(max()): the builtins cost ten times as much here. Each is
-        spelt as min and max evaluate (max(x, lo) is `lo if lo > x else x`), so NaN and ties come out the same.
-        """
-        c = self.config
-        dt = self._dt
-        throttle_cmd = self.rc_command[THROTTLE]
-        tpa = 1.0
-        if throttle_cmd > c.tpa_breakpoint:
-            span = PWM_RANGE_MAX - c.tpa_breakpoint
-            over = throttle_cmd - c.tpa_breakpoint
-            tpa = 1.0 - (span if span < over else over) / span * (c.tpa_rate / 100.0)
-        mix_range = self.motor_mix_range
-        dyn_ci = (1.0 - mix_range) * self._iterm_windup_point_inv
-        dyn_ci = dt if dyn_ci > 1.0 else dyn_ci * dt
-        saturated = mix_range >= 1.0
-        level = self.angle_mode or self.horizon_mode
-        sp = self.setpoint_rate
-        if level:
-            # pidLevel: angle from the stick, error against the estimated attitude, times the level gain.
-            limit = c.level_limit
-            att = self.attitude
-            defl = self.rc_deflection
-            trim_pitch, trim_roll = c.acc_trim
-            if self.angle_mode:
-                gain, base_roll, base_pitch = self._level_gain, 0.0, 0.0
-            else:
-                gain, base_roll, base_pitch = self._horizon_gain, sp[ROLL], sp[PITCH]
-            a = limit * defl[ROLL]
-            a = -limit if -limit > a else a
-            a = limit if limit < a else a
-            b = limit * defl[PITCH]
-            b = -limit if -limit > b else b
-            b = limit if limit < b else b
-            setpoints = (
-                base_roll + (a - (att[ROLL] - trim_roll) / 10.0) * gain,
-                base_pitch + (b - (att[PITCH] - trim_pitch) / 10.0) * gain,
-                sp[YAW],
-            )
-        else:
-            setpoints = sp
-        gf = self.gyro_adcf
-        kp, ki, kd, kf = self._kp, self._ki, self._kd, self._kf
-        pid_i, pid_sum = self.pid_i, self.pid_sum
-        lpf1, prev, prev_sp = self._dterm_lpf1, self._dterm_prev, self._prev_setpoint
-        kd1, kd2 = self._k_dterm1, self._k_dterm2
-        iterm_limit = c.iterm_limit
-        for axis in (0, 1, 2):
-            setpoint = setpoints[axis]
-            gyro = gf[axis]
-            error = setpoint - gyro
-            i_old = pid_i[axis]
-            i_new = i_old + ki[axis] * error * dyn_ci
-            if i_new > iterm_limit:
-                i_new = iterm_limit
-            elif i_new < -iterm_limit:
-                i_new = -iterm_limit
-            if not saturated or abs(i_new) < abs(i_old):
-                pid_i[axis] = i_old = i_new
-            # D on measurement, through the D-term PT1s (100 Hz, then 200 Hz).
-            lpf1[axis] += kd1 * (gyro - lpf1[axis])
-            p_old = prev[axis]
-            dterm = p_old + kd2 * (lpf1[axis] - p_old)
-            prev[axis] = dterm
-            total = (kp[axis] * error - kd[axis] * (dterm - p_old) / dt) * tpa + i_old
-            if not level:  # feedforward is off in every self-levelling mode
-                total += kf[axis] * (setpoint - prev_sp[axis]) / dt
-            prev_sp[axis] = setpoint
-            pid_sum[axis] = total
-
-        lim, lim_yaw = c.pidsum_limit, c.pidsum_limit_yaw
-        roll, pitch, yaw = pid_sum
-        roll = -lim if -lim > roll else roll
-        roll = (lim if lim < roll else roll) / 1000.0
-        pitch = -lim if -lim > pitch else pitch
-        pitch = (lim if lim < pitch else pitch) / 1000.0
-        yaw = -lim_yaw if -lim_yaw > yaw else yaw
-        yaw = -(lim_yaw if lim_yaw < yaw else yaw) / 1000.0  # yaw_motors_reversed off: props in
-        throttle = (throttle_cmd - c.mincheck) / (PWM_RANGE_MAX - c.mincheck)
-        throttle = 0.0 if throttle < 0.0 else 1.0 if throttle > 1.0 else throttle
-        if self._throttle_clip:
-            throttle = self._throttle_limit if self._throttle_limit < throttle else throttle
-        else:
-            throttle *= self._throttle_limit
-        # QUAD X rows of MIXER_QUADX, written out.
-        m1, m2, m3, m4 = -roll + pitch - yaw, -roll - pitch + yaw, roll + pitch + yaw, roll - pitch - yaw
-        mix_max = m1
-        mix_max = m2 if m2 > mix_max else mix_max
-        mix_max = m3 if m3 > mix_max else mix_max
-        mix_max = m4 if m4 > mix_max else mix_max
-        mix_min = m1
-        mix_min = m2 if m2 < mix_min else mix_min
-        mix_min = m3 if m3 < mix_min else mix_min
-        mix_min = m4 if m4 < mix_min else mix_min
-        mix_range = mix_max - mix_min
-        self.motor_mix_range = mix_range
-        if mix_range > 1.0:
-            m1, m2, m3, m4 = m1 / mix_range, m2 / mix_range, m3 / mix_range, m4 / mix_range
-            if c.airmode:
-                throttle = 0.5
-        elif c.airmode or throttle > 0.5:
-            throttle = -mix_min if -mix_min > throttle else throttle
-            throttle = 1.0 - mix_max if 1.0 - mix_max < throttle else throttle
-        if not self.armed:
-            self.motor = [self.disarm_motor_output] * 4
-            return (0.0, 0.0, 0.0, 0.0)
-        low, high = self.motor_output_low, self.motor_output_high
-        out_range = high - low
-        motor = []
-        for m in (m1, m2, m3, m4):
-            v = low + out_range * (m + throttle)
-            v = low if low > v else v
-            motor.append(high if high < v else v)
-        self.motor = motor
-        cmd = self.motor_command
-        return (cmd(motor[0]), cmd(motor[1]), cmd(motor[2]), cmd(motor[3]))
-
-    def motor_command(self, value: float) -> float:
-        """A motor output value (DShot 48..2047 or PWM us) -> the ESC's throttle in [0, 1]."""
-        if self._dshot:
-            v = int(value)  # DShot carries an integer
-            return (
-                0.0 if v < DSHOT_MIN_THROTTLE else (v - DSHOT_MIN_THROTTLE) / (DSHOT_MAX_THROTTLE - DSHOT_MIN_THROTTLE)
-            )
-        return min(max((value - PWM_RANGE_MIN) / (PWM_RANGE_MAX - PWM_RANGE_MIN), 0.0), 1.0)
+        # One RC interpolation step towards the latest frame's rcCommand, then pidController and mixTable.
+        return core.pid_and_mix()
 
     def motor_to_external(self, value: float) -> int:
         """convertMotorToExternal, as MSP_MOTOR reports it."""

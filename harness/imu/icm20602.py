@@ -21,13 +21,13 @@ Every draw comes from one seeded generator: the same seed gives the same chip, s
 from __future__ import annotations
 
 import math
-import struct
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from harness.cage import FT
+from harness.imu._sample import Sampler
 from harness.sim import Sim
 
 # Register map (the subset the datasheet lists and drivers touch).
@@ -61,7 +61,6 @@ ACCEL_DLPF_BYPASS_HZ = 1046.0  # ACCEL_CONFIG2 bit3 (ACCEL_FCHOICE_B)
 STANDARD_GRAVITY = 9.80665
 _RESET_VALUES = {PWR_MGMT_1: 0x41, WHO_AM_I: WHO_AM_I_ICM20602}
 _READ_ONLY = frozenset({WHO_AM_I, INT_STATUS, *range(ACCEL_XOUT_H, GYRO_XOUT_H + 6)})
-_PACK3 = struct.Struct(">3h").pack_into  # ACCEL_X..Z from 0x3B or GYRO_X..Z from 0x43, big-endian
 _NOISE_BLOCK = 4096  # samples of noise drawn at once (drawing one at a time costs more than the sample itself)
 
 
@@ -101,10 +100,15 @@ class Icm20602:
         self.gyro_bias_dps = tuple(self._rng.normal(0.0, c.gyro_bias_sigma_dps, 3).tolist())
         self.accel_bias_g = tuple(self._rng.normal(0.0, c.accel_bias_sigma_g, 3).tolist())
         d, g = 180.0 / math.pi, 1.0 / STANDARD_GRAVITY
-        self._gain = tuple(u * (1.0 + e) for u, e in zip((d, d, d, g, g, g), self.scale_error, strict=True))
-        self._offset = self.gyro_bias_dps + self.accel_bias_g
+        # The signal path per sample is compiled (_sample.c): at 2 kHz beside the FC it cost as much as the FC.
+        self._sampler = Sampler(
+            tuple(u * (1.0 + e) for u, e in zip((d, d, d, g, g, g), self.scale_error, strict=True)),
+            self.gyro_bias_dps + self.accel_bias_g,
+            GYRO_XOUT_H,
+            ACCEL_XOUT_H,
+            INT_STATUS,
+        )
         self.regs = bytearray(128)
-        self._noise: Iterator[list[float]] = iter(())
         self.reset()
 
     def reset(self) -> None:
@@ -112,28 +116,28 @@ class Icm20602:
         self.regs[:] = bytes(128)
         for reg, value in _RESET_VALUES.items():
             self.regs[reg] = value
-        self._filtered = [0.0] * 6
-        self._primed = False
+        self._sampler.clear()
         self._configure()
 
     def _configure(self) -> None:
         """Derive the sampling constants from the configuration registers after any write."""
         r = self.regs
-        self._gyro_lsb = GYRO_LSB_PER_DPS[(r[GYRO_CONFIG] >> 3) & 3]
-        self._accel_lsb = ACCEL_LSB_PER_G[(r[ACCEL_CONFIG] >> 3) & 3]
         # FCHOICE_B != 0 bypasses the gyro DLPF (8173 / 3281 Hz bandwidth); treated as the widest setting.
         gyro_hz = GYRO_DLPF_HZ[7] if r[GYRO_CONFIG] & 3 else GYRO_DLPF_HZ[r[CONFIG] & 7]
         accel_hz = ACCEL_DLPF_BYPASS_HZ if r[ACCEL_CONFIG2] & 0x08 else ACCEL_DLPF_HZ[r[ACCEL_CONFIG2] & 7]
         # Accelerometer output rate: 1 kHz through its DLPF, 4 kHz when bypassed; sampled no faster than we run.
-        self._accel_every = max(1, round(self.sample_rate_hz / (4000.0 if r[ACCEL_CONFIG2] & 0x08 else 1000.0)))
-        self._accel_phase = self._accel_every - 1  # the first sample carries an accelerometer reading
+        # The first sample after a configuration carries an accelerometer reading.
+        accel_every = max(1, round(self.sample_rate_hz / (4000.0 if r[ACCEL_CONFIG2] & 0x08 else 1000.0)))
         dt = 1.0 / self.sample_rate_hz
-        self._k = 1.0 - math.exp(-2 * math.pi * gyro_hz * dt)
-        self._k_accel = 1.0 - math.exp(-2 * math.pi * accel_hz * dt * self._accel_every)
         c = self.config
-        self._sigma = (
+        self._sampler.configure(
+            1.0 - math.exp(-2 * math.pi * gyro_hz * dt),
+            1.0 - math.exp(-2 * math.pi * accel_hz * dt * accel_every),
             c.gyro_noise_density_dps_rthz * math.sqrt(math.pi / 2 * gyro_hz),
             c.accel_noise_density_g_rthz * math.sqrt(math.pi / 2 * accel_hz),
+            GYRO_LSB_PER_DPS[(r[GYRO_CONFIG] >> 3) & 3],
+            ACCEL_LSB_PER_G[(r[ACCEL_CONFIG] >> 3) & 3],
+            accel_every,
         )
         self._asleep = bool(r[PWR_MGMT_1] & 0x40)
         temp_raw = round((c.temperature_c - 25.0) * 326.8)  # in range for the part's -40..85 C
@@ -165,8 +169,7 @@ class Icm20602:
             self.reset()  # DEVICE_RESET self-clears
             return
         if reg == SIGNAL_PATH_RESET:
-            self._filtered = [0.0] * 6
-            self._primed = False
+            self._sampler.clear()
             return  # self-clearing strobe bits
         self.regs[reg] = value
         self._configure()
@@ -176,43 +179,9 @@ class Icm20602:
         """Take one sample: body rates (rad/s) and specific force (m/s^2), FLU axes at the chip."""
         if self._asleep:
             return
-        noise = next(self._noise, None)
-        if noise is None:
-            self._noise = iter(self._rng.standard_normal((_NOISE_BLOCK, 6)).tolist())
-            noise = next(self._noise)
-        n0, n1, n2, n3, n4, n5 = noise
-        # Truth -> physical units with scale error, bias and noise (units and scale error folded into _gain).
-        c0, c1, c2, c3, c4, c5 = self._gain
-        o0, o1, o2, o3, o4, o5 = self._offset
-        sg, sa = self._sigma
-        f = self._filtered
-        k, ka = self._k, self._k_accel
-        if not self._primed:  # the chip's filters start settled on the first sample after power-up
-            f[:] = (gx * c0 + o0, gy * c1 + o1, gz * c2 + o2, ax * c3 + o3, ay * c4 + o4, az * c5 + o5)
-            self._primed = True
-        f[0] += k * (gx * c0 + o0 + sg * n0 - f[0])
-        f[1] += k * (gy * c1 + o1 + sg * n1 - f[1])
-        f[2] += k * (gz * c2 + o2 + sg * n2 - f[2])
-        lg = self._gyro_lsb
-        regs = self.regs
-        _PACK3(regs, GYRO_XOUT_H, _adc(f[0] * lg), _adc(f[1] * lg), _adc(f[2] * lg))
-        self._accel_phase += 1
-        if self._accel_phase >= self._accel_every:  # the accelerometer has its own, slower output rate
-            self._accel_phase = 0
-            f[3] += ka * (ax * c3 + o3 + sa * n3 - f[3])
-            f[4] += ka * (ay * c4 + o4 + sa * n4 - f[4])
-            f[5] += ka * (az * c5 + o5 + sa * n5 - f[5])
-            la = self._accel_lsb
-            # TEMP_OUT, between the two, holds the fixed die temperature _configure wrote.
-            _PACK3(regs, ACCEL_XOUT_H, _adc(f[3] * la), _adc(f[4] * la), _adc(f[5] * la))
-        regs[INT_STATUS] |= 0x01  # DATA_RDY_INT
-
-
-def _adc(counts: float) -> int:
-    """The ADC's output for a reading of `counts`: rounded, saturating at full scale (NaN reads -32768)."""
-    if not -32768.0 <= counts <= 32767.0:
-        counts = 32767.0 if counts > 0 else -32768.0
-    return round(counts)
+        if not self._sampler.sample(self.regs, gx, gy, gz, ax, ay, az):
+            self._sampler.set_noise(self._rng.standard_normal((_NOISE_BLOCK, 6)))
+            self._sampler.sample(self.regs, gx, gy, gz, ax, ay, az)
 
 
 class SpiDev:

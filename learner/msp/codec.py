@@ -168,8 +168,9 @@ class MspParser:
         """Feed data[start:] until a frame completes: (that frame, the index after its last byte), else (None, len).
 
         The same as feed_byte on each byte in turn, which stays the one definition of the framing: between
-        frames, bytes up to the next '$' are skipped at once and a plain v1 frame that has arrived whole is
-        taken in one piece (that is nearly all traffic); anything else goes through feed_byte.
+        frames, bytes up to the next '$' are skipped at once, a plain v1 frame that has arrived whole is
+        taken in one piece (that is nearly all traffic), and so is the part of a v1 payload that has arrived;
+        anything else goes through feed_byte.
         """
         n = len(data)
         i = start
@@ -184,6 +185,16 @@ class MspParser:
                     if frame is not None:
                         return frame, i
                     continue
+            elif self._state == _S.PAYLOAD_V1:
+                # A v1 payload split across reads (a UART delivers a few bytes at a time): what has arrived of
+                # it is taken in one piece, as feed_byte would take it byte by byte.
+                chunk = data[i : i + self._size - len(self._payload)]
+                self._payload += chunk
+                self._xor = reduce(operator.xor, chunk, self._xor)
+                i += len(chunk)
+                if len(self._payload) == self._size:
+                    self._state = _S.CHECKSUM_V1
+                continue
             frame = self.feed_byte(data[i])
             i += 1
             if frame is not None:
