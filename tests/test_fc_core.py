@@ -14,9 +14,11 @@ from harness.imu._sample import Sampler
 from harness.imu.icm20602 import Icm20602, SpiDev
 
 
-def test_core_names_a_missing_constant() -> None:
+def test_core_names_a_missing_or_unknown_constant() -> None:
     with pytest.raises(TypeError, match="missing constant dt"):
         Core(k_gyro1=0.1)
+    with pytest.raises(TypeError, match="unknown constant k_gyro3"):
+        Core(k_gyro3=0.1)
 
 
 def flight_controller() -> FlightController:

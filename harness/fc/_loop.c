@@ -182,7 +182,23 @@ static int Core_init(Core *self, PyObject *args, PyObject *kw) {
         {"disarm_motor_output", &self->disarm_motor_output},
         {"small_angle_cos_z", &self->small_angle_cos_z},
     };
-    for (size_t i = 0; i < sizeof numbers / sizeof numbers[0]; i++)
+    static const char *sequences[] = {"acc_biquad", "kp", "ki", "kd", "kf", "flags", "rates", "acc_zero"};
+    const size_t n_numbers = sizeof numbers / sizeof numbers[0], n_sequences = sizeof sequences / sizeof sequences[0];
+    /* A misspelt constant would otherwise leave its field at zero without a word. */
+    PyObject *key, *value;
+    Py_ssize_t pos = 0;
+    while (PyDict_Next(kw, &pos, &key, &value)) {
+        const char *name = PyUnicode_AsUTF8(key);
+        if (name == NULL) return -1;
+        int known = 0;
+        for (size_t i = 0; i < n_numbers && !known; i++) known = strcmp(name, numbers[i].name) == 0;
+        for (size_t i = 0; i < n_sequences && !known; i++) known = strcmp(name, sequences[i]) == 0;
+        if (!known) {
+            PyErr_Format(PyExc_TypeError, "Core: unknown constant %s", name);
+            return -1;
+        }
+    }
+    for (size_t i = 0; i < n_numbers; i++)
         if (get_number(kw, numbers[i].name, numbers[i].out) < 0) return -1;
     double flags[3], rates[9];
     if (get_seq(kw, "acc_biquad", self->acc_biquad, 5) < 0 || get_seq(kw, "kp", self->kp, 3) < 0 ||
@@ -566,12 +582,18 @@ LIST_GETTER(pid_i, pid_i, 3, doubles)
 LIST_GETTER(pid_sum, pid_sum, 3, doubles)
 LIST_GETTER(motor, motor, 4, doubles)
 
+static int refuse_delete(PyObject *v, const char *name) {
+    if (v != NULL) return 0;
+    PyErr_Format(PyExc_AttributeError, "cannot delete %s", name);
+    return -1;
+}
+
 static int Core_set_gyro_zero(Core *self, PyObject *v, void *closure) {
-    return v == NULL ? -1 : read_doubles(v, self->gyro_zero, 3, "gyro_zero");
+    return refuse_delete(v, "gyro_zero") < 0 ? -1 : read_doubles(v, self->gyro_zero, 3, "gyro_zero");
 }
 
 static int Core_set_pid_i(Core *self, PyObject *v, void *closure) {
-    return v == NULL ? -1 : read_doubles(v, self->pid_i, 3, "pid_i");
+    return refuse_delete(v, "pid_i") < 0 ? -1 : read_doubles(v, self->pid_i, 3, "pid_i");
 }
 
 static PyObject *Core_get_r_mat(Core *self, void *closure) {
