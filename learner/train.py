@@ -255,6 +255,12 @@ def train(
         for name, obj in (parts | optimisers).items():
             obj.load_state_dict(ckpt[name])
 
+    if not yaw_enabled:
+        # The drone holds yaw at centre when yaw actuation is disabled (CommandShaper), so the imagined flights
+        # must too. A policy free to command yaw there held it at -0.75 and exploited whatever the model made
+        # of the PID's yaw commands, which it had seen flown as nothing.
+        policy.scale[CHANNELS.index("yaw")] = 0.0
+
     def save(iteration: int) -> str:
         atomic_torch_save(
             {"config": config_text, "iteration": iteration, "model_iterations": cfg.iterations,

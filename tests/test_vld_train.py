@@ -3,6 +3,7 @@ equal to an uninterrupted run, goal relabelling, configs, and the `flyhil train`
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -121,6 +122,20 @@ def test_the_controller_phase_fits_the_reward_head_then_trains_the_agent_on_the_
         assert any(not torch.equal(before[part][k], after[part][k]) for k in before[part]), part
     with pytest.raises(ValueError, match="controller phase began after 30 model iterations"):
         train(tiny(iterations=40), data, run, progress=False)
+
+
+@pytest.mark.parametrize("yaw_enabled", [False, True])
+def test_with_yaw_disabled_the_policy_never_commands_yaw(tmp_path, yaw_enabled):
+    # The drone holds yaw at centre then (CommandShaper); imagined flights and the onboard policy must too.
+    folder = tmp_path / "data"
+    for ep in flights(3, steps=120):
+        save_episode(dataclasses.replace(ep, yaw_enabled=yaw_enabled), folder)
+    train(tiny(), folder, tmp_path / "run", progress=False)
+    policy = load_controller(tmp_path / "run" / "controller.pt").policy
+    state = torch.randn(64, policy.net[0].in_features - 2 * 8 * 4 - 5)
+    actions = policy(state, torch.rand(64, 2, 8, 4) * 2 - 1, torch.randn(64, 5))
+    assert (actions[..., 2].abs().max() > 0) == yaw_enabled
+    assert actions[..., [0, 1, 3]].abs().max() > 0
 
 
 def test_a_warm_started_run_goes_on_from_the_other_runs_networks(data, tmp_path):
