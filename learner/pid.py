@@ -52,12 +52,6 @@ class ExplorationConfig:
     # a fast climb twice as quickly as the sim does, and its policy overshot into the ceiling.
     max_speed_mps: float = 1.5
     max_climb_mps: float = 1.0
-    # Uniform draws put 0.14 % of 30 minutes of flight where x and y are both beyond 0.9 m, and the learnt
-    # policy stopped 0.4 to 0.7 m short of the scenarios' corner markers, where its model had no data. This
-    # fraction of the x and y draws lands in the outer edge_band_m of the range instead (either side). Wider
-    # ranges would do it too, but the PID's overshoot then came within 3 cm of the walls.
-    edge_fraction: float = 0.3
-    edge_band_m: float = 0.2
 
 
 @dataclass
@@ -125,25 +119,17 @@ class RandomTargets:
     def __post_init__(self) -> None:
         c = self.config
         self._ranges = [c.x_m, c.y_m, c.z_m, (-math.pi, math.pi)]
-        values = [self._draw(i) for i in range(4)]
+        values = [self.rng.uniform(lo, hi) for lo, hi in self._ranges]
         self.target = Target(np.array(values[:3]), values[3])
         self._next = np.array([self._interval() for _ in range(4)])
 
     def _interval(self) -> float:
         return max(self.config.min_interval_s, self.rng.exponential(self.config.mean_interval_s))
 
-    def _draw(self, i: int) -> float:
-        lo, hi = self._ranges[i]
-        c = self.config
-        if i < 2 and self.rng.random() < c.edge_fraction:
-            value = self.rng.uniform(hi - c.edge_band_m, hi)
-            return value if self.rng.random() < 0.5 else lo + hi - value
-        return self.rng.uniform(lo, hi)
-
     def update(self, t: float) -> Target:
         for i in range(4):
             if t >= self._next[i]:
-                value = self._draw(i)
+                value = self.rng.uniform(*self._ranges[i])
                 if i < 3:
                     self.target.position[i] = value
                 else:

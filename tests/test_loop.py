@@ -243,10 +243,7 @@ def test_exploration_flights_reach_fast_speeds_and_answer_their_commands_one_int
     p = np.concatenate([e.position for e in episodes])
     assert np.percentile(np.linalg.norm(v[:, :2], axis=1), 99) > 1.0
     assert np.percentile(np.abs(v[:, 2]), 99) > 0.6
-    # The cap is the velocity loop's setpoint; a traverse from one edge to the other overshoots it by up to 0.7.
-    assert np.all(np.linalg.norm(v[:, :2], axis=1) < ExplorationConfig().max_speed_mps + 0.8)
+    assert np.all(np.linalg.norm(v[:, :2], axis=1) < ExplorationConfig().max_speed_mps + 0.6)
     assert np.abs(p[:, :2]).max() < 1.5 - 0.2 and p[:, 2].max() < 2.4 - 0.4  # clear of the walls and ceiling
-    edge = np.abs(p[:, :2]).max(1) > 0.8  # the edge band the targets favour (ExplorationConfig.edge_fraction)
-    assert edge.mean() > 0.25  # uniform draws gave 0.12 in this flight
     residuals = estimate_action_delay(episodes, DataConfig().streams)
     assert min(residuals, key=residuals.get) == DataConfig().action_delay == 1
