@@ -28,7 +28,11 @@ def test_a_committed_controller_loads_and_says_what_it_was_trained_on(path):
     prov = ckpt["provenance"]
     assert f"--config {config}" in prov["command"] and f"--yaw {yaw}" in prov["command"]
     assert 0 < prov["flight_minutes"] <= 31  # the paper's budget: about 30 minutes of flight
-    assert set(ckpt["data"]["streams"]) <= set(config_streams(config))
+    # Trained on what this configuration's preprocessing makes of its streams (LiDAR adds rates, a velocity).
+    assert set(ckpt["data"]["streams"]) <= set(ckpt["obs_slices"])
+    assert {name.removesuffix("_rate").removesuffix("_velocity") for name in ckpt["obs_slices"]} <= {
+        name.removesuffix("_velocity") for name in config_streams(config)
+    }
     ctrl = load_controller(path)
     width = max(stop for _, stop in ckpt["obs_slices"].values())
     ctrl.reset(np.array([0, 0, 1, 1, 0, 0, 0], np.float32))
