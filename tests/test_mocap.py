@@ -144,9 +144,12 @@ def test_config_rejects_nonsense():
 def test_flyhil_mocap_streams_in_real_time_until_ctrl_c():
     port = free_udp_port()
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+    # As from a terminal: a test run started in the background (`cmd &` in a script) inherits SIGINT ignored,
+    # and Python keeps it ignored, so the command would never see the Ctrl-C this test sends.
     proc = subprocess.Popen(
         [sys.executable, "-m", "harness.cli", "mocap", "--udp", f"127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         first = conn.recv_match(type="ATT_POS_MOCAP", blocking=True, timeout=30)
