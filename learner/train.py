@@ -257,8 +257,8 @@ def train(
 
     if not yaw_enabled:
         # The drone holds yaw at centre when yaw actuation is disabled (CommandShaper), so the imagined flights
-        # must too. A policy free to command yaw there held it at -0.75 and exploited whatever the model made
-        # of the PID's yaw commands, which it had seen flown as nothing.
+        # must too. A policy free to command yaw there held it steady (-0.75 at one goal), exploiting what the
+        # model made of the PID's yaw commands, which it had seen flown as nothing.
         policy.scale[CHANNELS.index("yaw")] = 0.0
 
     def save(iteration: int) -> str:
