@@ -46,7 +46,6 @@ from harness.imu.icm20602 import (
 ROLL, PITCH, YAW, THROTTLE = 0, 1, 2, 3
 PID_LOOP_US = 500  # 2 kHz: gyro 8 kHz, pid_process_denom 4
 GYRO_SCALE = 1.0 / 16.4  # dps per count at 2000 dps full scale
-ACC_1G = 2048  # counts per g at 16 g full scale
 MAX_SUPPORTED_RC_CHANNEL_COUNT = 18
 NON_AUX_CHANNEL_COUNT = 4
 MAX_INVALID_PULS_TIME_MS = 300
@@ -60,7 +59,6 @@ PWM_PULSE_MIN, PWM_PULSE_MAX = 750, 2250
 CHANNEL_RANGE_MIN, CHANNEL_RANGE_MAX = 900, 2100
 DSHOT_MIN_THROTTLE, DSHOT_MAX_THROTTLE, DSHOT_DISARM_COMMAND = 48, 2047, 0
 ARM_DELAY_MS = 500
-ACC_CALIBRATING_CYCLES = 400
 UART_RX_BUFFER_SIZE = 256
 BATTERY_TASK_DIVIDER = 40  # 50 Hz
 # QUAD X, props in: {throttle, roll, pitch, yaw} for M1 rear right, M2 front right, M3 rear left, M4 front left.
@@ -140,7 +138,6 @@ class FlightController:
         self.msp = MspHandler(self)
         c = config
         dt = PID_LOOP_US * 1e-6
-        self._dt = dt
         # The serial task: one MSP command per run (mspSerialProcess breaks after each command).
         self._serial_divider = max(1, round(1e6 / PID_LOOP_US / c.serial_update_rate_hz))
         self.loop = 0  # PID loops since boot
