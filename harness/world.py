@@ -87,7 +87,8 @@ class World:
             hook()
         self.board.step()
         self._k += 1
-        if self._k % SENSOR_EVERY == 0:
+        # The ring integrates every pose; the mocap needs one only when a frame is due for capture or sending.
+        if self._k % SENSOR_EVERY == 0 and (self.ring is not None or self.mocap.due(self.sim.time_s)):
             pose = self.sim.pose()
             if self.ring is not None:
                 self.ring.update(pose)

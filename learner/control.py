@@ -54,19 +54,24 @@ class CommandShaper:
 
     def __init__(self, limits: ControlLimits) -> None:
         self.limits = limits
-        self._recent: deque[np.ndarray] = deque(maxlen=limits.smoothing)
+        self._recent: deque[list[float]] = deque(maxlen=limits.smoothing)
+        self._scale = limits.scale.tolist()
 
     def reset(self) -> None:
         self._recent.clear()
 
     def __call__(self, sub_action: np.ndarray) -> tuple[np.ndarray, list[int]]:
         """(the smoothed, clipped sub-action actually flown, [roll, pitch, throttle, yaw] pulses in us)."""
-        a = np.clip(np.asarray(sub_action, dtype=np.float64), -1.0, 1.0)
+        # Python floats, 111 times a flight-second: numpy's clip, mean and round on the 6 x 4 window cost
+        # 30 us where this costs 2, with the same operations in the same order (numpy's mean over axis 0 adds
+        # rows first to last, then divides; its round, like Python's, rounds half to even).
+        a = [min(max(v, -1.0), 1.0) for v in np.asarray(sub_action, dtype=np.float64).tolist()]
         if not self.limits.yaw_enabled:
-            a = a.copy()
             a[2] = 0.0
         self._recent.append(a)
-        flown = np.mean(self._recent, axis=0)
-        deflection = flown * self.limits.scale
-        roll, pitch, yaw, throttle = (MID_US + HALF_RANGE_US * deflection).round().astype(int)
-        return flown, [int(roll), int(pitch), int(throttle), int(yaw)]
+        n = len(self._recent)
+        flown = [sum(column[1:], column[0]) / n for column in zip(*self._recent, strict=True)]
+        roll, pitch, yaw, throttle = (
+            round(MID_US + HALF_RANGE_US * (v * limit)) for v, limit in zip(flown, self._scale, strict=True)
+        )
+        return np.array(flown), [roll, pitch, throttle, yaw]

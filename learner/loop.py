@@ -41,7 +41,7 @@ from learner.drivers.msp_client import (
 )
 from learner.episode import SUB_ACTIONS
 from learner.msp import commands as msp
-from learner.preprocess import BackwardDifference, Preprocessor, yaw_of
+from learner.preprocess import BackwardDifference, Preprocessor, yaw_of_one
 from learner.streams import STREAMS, SUB_STEP_S, StepWindow, StreamBuffer, assemble, config_streams
 from learner.tof_layout import read_layout
 
@@ -125,7 +125,9 @@ class OnboardLoop:
     def _push(self, name: str, t: float, values) -> None:
         values = np.asarray(values, dtype=np.float64)
         self.buffers[name].push(t, values)
-        self.raw[name].append(np.concatenate([[t], values]))
+        row = np.empty(values.size + 1)
+        row[0], row[1:] = t, values
+        self.raw[name].append(row)
 
     def drain(self) -> None:
         """File every MSP reply and mocap packet that has arrived into its stream."""
@@ -148,7 +150,7 @@ class OnboardLoop:
         for s in drone:
             self._push("mocap_pose", now, [*s.position_m, *s.quaternion])
             self._push("mocap_velocity", now, self._velocity(s.t_s, s.position_m))
-            self._push("compass", now, [float(yaw_of(np.array(s.quaternion)))])
+            self._push("compass", now, [yaw_of_one(*s.quaternion)])
         for s in marker:
             self._push("goal", now, [*s.position_m, *s.quaternion])
 
@@ -211,7 +213,7 @@ class OnboardLoop:
         vel = self.buffers["mocap_velocity"].latest()
         if pose is None:
             return np.full(3, np.nan), np.full(3, np.nan), float("nan")
-        return pose[1][:3].copy(), (vel[1].copy() if vel else np.zeros(3)), float(yaw_of(pose[1][3:]))
+        return pose[1][:3].copy(), (vel[1].copy() if vel else np.zeros(3)), yaw_of_one(*pose[1][3:].tolist())
 
     def fly(
         self, seconds: float, goal: np.ndarray, on_step: Callable[[StepRecord, StepWindow], bool | None] | None = None

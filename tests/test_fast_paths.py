@@ -1,4 +1,5 @@
-"""The harness's cheaper reads and queues give the very numbers of the straightforward versions they replace."""
+"""The cheaper reads, queues and sums of the harness and the onboard loop give the very numbers of the
+straightforward versions they replace."""
 
 from __future__ import annotations
 
@@ -11,8 +12,9 @@ from hypothesis import strategies as st
 from harness.fc.transport import LinkPipe
 from harness.mocap.stream import MocapConfig, MocapStream
 from harness.sim import Pose, Sim, Start
+from learner.control import CommandShaper, ControlLimits
 from learner.frames import cage_to_ned, quat_mul
-from learner.preprocess import quat_to_rotation, yaw_of
+from learner.preprocess import quat_to_rotation, yaw_of, yaw_of_one
 
 
 def test_pose_is_state_in_part() -> None:
@@ -76,3 +78,42 @@ def test_mocap_noise_is_the_per_body_draws() -> None:
         want = None if dropped else cage_to_ned(tuple(np.asarray(position) + dp), quat_mul(dq, quaternion))
         assert captured.drone == want
         rng.normal(0.0, cfg.position_noise_m, 3), rng.normal(0.0, cfg.angle_noise_rad, 3), rng.random()  # marker
+
+
+@settings(max_examples=300)
+@given(st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4))
+def test_yaw_of_one_is_yaw_of_to_the_bit(q: list[float]) -> None:
+    for quat in (q, [0.0, 0.0, 0.0, 0.0], [1.0, q[1] * 1e-3, q[2] * 1e-3, q[3]]):
+        assert yaw_of_one(*quat) == float(yaw_of(np.array(quat)))
+
+
+@settings(max_examples=100)
+@given(st.lists(st.lists(st.floats(-1.5, 1.5), min_size=4, max_size=4), min_size=1, max_size=20), st.booleans())
+def test_command_shaper_is_numpys_moving_average_to_the_bit(subs: list[list[float]], yaw_enabled: bool) -> None:
+    limits = ControlLimits(yaw_enabled=yaw_enabled)
+    shaper = CommandShaper(limits)
+    for k in range(len(subs)):
+        recent = np.clip(np.array(subs[max(0, k + 1 - limits.smoothing) : k + 1]), -1.0, 1.0)
+        if not yaw_enabled:
+            recent[:, 2] = 0.0
+        want = np.mean(recent, axis=0)
+        roll, pitch, yaw, throttle = (1500 + 500 * want * limits.scale).round().astype(int).tolist()
+        flown, pulses = shaper(np.array(subs[k]))
+        assert np.array_equal(flown, want) and pulses == [roll, pitch, throttle, yaw]
+
+
+@settings(max_examples=50)
+@given(st.floats(30.0, 500.0), st.floats(0.0, 0.02), st.integers(1, 4))
+def test_mocap_updated_only_when_due_sends_the_same_bytes(rate_hz: float, latency_s: float, every_ms: int) -> None:
+    """The world hands the mocap a pose only when due() says a frame is to be captured or sent."""
+    cfg = MocapConfig(rate_hz=rate_hz, latency_s=latency_s, seed=1)
+    always, when_due = [], []
+    a, b = MocapStream(always.append, cfg), MocapStream(when_due.append, cfg)
+    for k in range(1, 300):
+        pose = Pose(k * every_ms * 1e-3, (0.1 * math.sin(k / 9), 0.0, 1.0), (1.0, 0.0, 0.0, 0.0))
+        sent = a.update(pose)
+        if b.due(pose.t_s):
+            assert b.update(pose) == sent
+        else:
+            assert sent == []
+    assert when_due == always and len(always) > 0

@@ -16,6 +16,7 @@ import pytest
 from harness.flight import fly
 from harness.sim import Start
 from harness.world import LockstepClock, World, WorldConfig
+from learner.control import CommandShaper, ControlLimits
 from learner.devices import DeviceConfig, EmulatedEndpoints, layout_path, load_device_config, open_devices
 from learner.drivers.msp_client import MspClient
 from learner.episode import load_folder, read_index
@@ -247,3 +248,13 @@ def test_exploration_flights_reach_fast_speeds_and_answer_their_commands_one_int
     assert np.abs(p[:, :2]).max() < 1.5 - 0.2 and p[:, 2].max() < 2.4 - 0.4  # clear of the walls and ceiling
     residuals = estimate_action_delay(episodes, DataConfig().streams)
     assert min(residuals, key=residuals.get) == DataConfig().action_delay == 1
+
+
+def test_a_roll_step_reaches_the_stick_over_six_sub_actions_54_ms() -> None:
+    shaper = CommandShaper(ControlLimits(roll=0.4))
+    for _ in range(6):
+        shaper(np.zeros(4))  # hovering, level
+    pulses = [shaper(np.array([1.0, 0.0, 0.7, 0.0]))[1] for _ in range(8)]
+    # 1500 + 500 * 0.4 * k / 6 for the k-th sub-action, rounded; yaw (last) stays centred, yaw being disabled.
+    assert [p[0] for p in pulses] == [1533, 1567, 1600, 1633, 1667, 1700, 1700, 1700]
+    assert {p[3] for p in pulses} == {1500} and {p[2] for p in pulses} == {1500}

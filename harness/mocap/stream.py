@@ -98,6 +98,10 @@ class MocapStream:
         """The goal marker's pose in the cage frame."""
         self._marker = (tuple(position_m), tuple(quaternion))
 
+    def due(self, t_s: float) -> bool:
+        """Whether update() at time t_s would capture or send a frame."""
+        return self._next_frame / self.config.rate_hz <= t_s or (bool(self._queue) and self._queue[0][0] <= t_s)
+
     def update(self, state: SimState | Pose) -> list[MocapFrame]:
         """Capture every frame due by state.t_s from this state, send every frame whose latency has passed.
 

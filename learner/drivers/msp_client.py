@@ -90,12 +90,21 @@ class MspClient:
         self.link = link
         self._parser = MspParser(directions=">!", max_payload=65535, jumbo=True)
         self.errors: list[int] = []  # commands the FC answered with an error frame
+        self._requests: dict[int, bytes] = {}
 
     def send(self, cmd: int, payload: bytes = b"") -> None:
         self.link.write(encode(MspFrame(cmd, payload, "<")))
 
     def send_many(self, frames: list[tuple[int, bytes]]) -> None:
-        self.link.write(b"".join(encode(MspFrame(cmd, payload, "<")) for cmd, payload in frames))
+        self.link.write(b"".join(self._request(cmd) if not payload else encode(MspFrame(cmd, payload, "<"))
+                                 for cmd, payload in frames))  # fmt: skip
+
+    def _request(self, cmd: int) -> bytes:
+        """A request without payload, encoded once: the loop sends three of them every 9 ms."""
+        frame = self._requests.get(cmd)
+        if frame is None:
+            frame = self._requests[cmd] = encode(MspFrame(cmd, b"", "<"))
+        return frame
 
     def replies(self) -> list[MspFrame]:
         """Every complete reply whose bytes have arrived; error frames are noted in `errors`."""
