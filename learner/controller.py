@@ -27,7 +27,7 @@ from learner.config import from_dict
 from learner.data import ACT_DIM, GOAL_DIM, DataConfig, goal_features, obs_columns
 from learner.episode import CHANNELS, SUB_ACTIONS, atomic_write
 from learner.mbac import AgentConfig, Policy
-from learner.vld import Filter, VLDConfig
+from learner.vld import RELATIVE_GOAL_DIM, TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal
 
 CHECKPOINT_KIND = "flyhil-controller-v1"
 
@@ -56,6 +56,7 @@ def save_controller(
     data: DataConfig,
     obs_slices: dict[str, tuple[int, int]],
     step: int,
+    readout: torch.nn.Module | None = None,
 ) -> None:
     atomic_torch_save(
         {
@@ -68,7 +69,8 @@ def save_controller(
             "obs_slices": {k: list(v) for k, v in obs_slices.items()},
             "filter": filt.state_dict(),
             "policy": policy.state_dict(),
-        },
+        }
+        | ({"readout": readout.state_dict()} if readout is not None else {}),
         Path(path),
     )
 
@@ -84,8 +86,10 @@ class LearntController:
         obs_slices: dict[str, tuple[int, int]],
         sample: bool = False,
         seed: int = 0,
+        readout: torch.nn.Module | None = None,
     ):
         self.filter, self.policy = filt.eval(), policy.eval()
+        self.readout = readout.eval() if readout is not None else None
         self.data, self.sample, self.seed = data, sample, seed
         self.obs_slices = obs_slices
         self.columns = obs_columns(obs_slices, data.streams)
@@ -127,6 +131,8 @@ class LearntController:
             self.z, self.s = step["z"], step["s"]
             self.older = committed[0]
         g = torch.from_numpy(goal_features(goal.astype(np.float32), self.data.goal_scale))[None]
+        if self.readout is not None:
+            g = torch.cat([g, relative_goal(self.readout(self.z), g, self.data.goal_scale)], -1)
         out = self.policy(
             torch.cat([self.z, self.s], -1),
             torch.from_numpy(committed)[None],
@@ -157,6 +163,10 @@ def load_controller(path: str | Path, sample: bool = False, seed: int = 0) -> Le
     obs_slices = {k: tuple(v) for k, v in ckpt["obs_slices"].items()}
     filt = Filter(vld_cfg, ckpt["obs_dim"], ACT_DIM)
     filt.load_state_dict(ckpt["filter"])
-    policy = Policy(vld_cfg.z_dim + vld_cfg.s_dim, GOAL_DIM, agent_cfg)
+    readout = None
+    if vld_cfg.relative_goal:
+        readout = mlp(vld_cfg.z_dim, TRUTH_FEATURES, vld_cfg.hidden)
+        readout.load_state_dict(ckpt["readout"])
+    policy = Policy(vld_cfg.z_dim + vld_cfg.s_dim, GOAL_DIM + (RELATIVE_GOAL_DIM if readout else 0), agent_cfg)
     policy.load_state_dict(ckpt["policy"])
-    return LearntController(filt, policy, data_cfg, obs_slices, sample, seed)
+    return LearntController(filt, policy, data_cfg, obs_slices, sample, seed, readout)

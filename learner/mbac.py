@@ -53,6 +53,10 @@ class AgentConfig:
     # (the reference code's 1/100). Without it the policy's means ran far into the tanh's flat tails: a
     # bang-bang controller that oscillated about the goal, with no gradient left to learn a gentler one.
     prior_weight: float = 0.01
+    # Share of the controller phase's imagined rollouts whose goal lies within data.near_goal_m of the start
+    # (the rest: uniform in the goal box). Uniform goals are mostly a metre away, where the squared-distance
+    # reward's gradients are the largest, and the last 30 cm then got too little of the actor's loss.
+    near_goal_fraction: float = 0.0
 
 
 class Policy(nn.Module):
@@ -107,7 +111,14 @@ class Value(nn.Module):
 
 
 def imagine(
-    model: VLD, policy: Policy, z: Tensor, s: Tensor, committed: Tensor, goal: Tensor, horizon: int, action_delay: int
+    model: VLD,
+    policy: Policy,
+    z: Tensor,
+    s: Tensor,
+    committed: Tensor,
+    goal: Tensor,
+    horizon: int,
+    action_delay: int,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Roll the policy out in the model for `horizon` steps from (z, s) with committed (a_{t-1}, a_t).
     Returns rewards (H, B), the final state (z, s and the committed actions) and the mean KL of the policy's
@@ -115,7 +126,7 @@ def imagine(
     rewards, kl = [], 0.0
     flt: Filter = model.filter
     for _ in range(horizon):
-        mean, std = policy.distribution(torch.cat([z, s], -1), committed, goal)
+        mean, std = policy.distribution(torch.cat([z, s], -1), committed, model.goal_inputs(z, goal))
         a_next = policy.squash(mean + std * torch.randn_like(mean))
         kl = kl + kl_normal(mean, std**2, torch.zeros_like(mean), torch.ones_like(std)).mean() / horizon
         rewards.append(model.reward_mean(z, committed[:, 1].flatten(1), goal))
@@ -149,11 +160,12 @@ def agent_losses(
         model, policy, start["z"], start["s"], start["committed"], goal, cfg.horizon, action_delay
     )
     end = torch.cat([z_end, s_end], -1)
-    ret = discounted(rewards, value(end, committed_end, goal), cfg.gamma)
+    goal_end = model.goal_inputs(z_end, goal)
+    ret = discounted(rewards, value(end, committed_end, goal_end), cfg.gamma)
     actor_loss = -ret.mean() + cfg.prior_weight * policy_kl
     with torch.no_grad():
-        y = discounted(rewards, target(end, committed_end, goal), cfg.gamma)
-    v = value(torch.cat([start["z"], start["s"]], -1), start["committed"], goal)
+        y = discounted(rewards, target(end, committed_end, goal_end), cfg.gamma)
+    v = value(torch.cat([start["z"], start["s"]], -1), start["committed"], model.goal_inputs(start["z"], goal))
     critic_loss = 0.5 * ((v - y) ** 2).mean()
     metrics = {"imagined_return": ret.detach().mean(), "imagined_reward": rewards.detach().mean(),
                "policy_kl": policy_kl.detach()}  # fmt: skip

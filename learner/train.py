@@ -46,7 +46,16 @@ from learner.episode import CHANNELS, SUB_ACTIONS, load_folder
 from learner.figures import column_index, plot_predictions
 from learner.mbac import AgentConfig, Policy, Value, actor_gradients, agent_losses, polyak
 from learner.reward import reward
-from learner.vld import VLD, LossWeights, VLDConfig, gaussian_nll, model_loss, prediction_errors
+from learner.vld import (
+    RELATIVE_GOAL_DIM,
+    VLD,
+    LossWeights,
+    VLDConfig,
+    gaussian_nll,
+    model_loss,
+    prediction_errors,
+    readout_loss,
+)
 
 
 @dataclass
@@ -75,6 +84,13 @@ class TrainConfig:
     loss: LossWeights = field(default_factory=LossWeights)
 
 
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
 # The paper's drone configurations, with the recorder's obs column names (learner.preprocess). The goal
 # stream never enters the model: it conditions the reward, value and policy, and is relabelled in training.
 IMU = ["imu_attitude", "imu_acc", "battery"]
@@ -82,60 +98,75 @@ IMU = ["imu_attitude", "imu_acc", "battery"]
 # 20 minutes of a 2-core CPU instead of days of a GPU: a 10x model learning rate and few model iterations,
 # then most of the controller's updates on the frozen model, which cost a sixth as much. The horizon is
 # longer than the paper's 3 to 10 steps: over 0.7 s a policy never saw that a fast climb overshoots.
-CPU_BUDGET: dict[str, Any] = {
-    "iterations": 3000,
-    "model_lr": 3e-3,
-    "kl_warmup": 500,
-    "agent_start": 3000,
-    "agent_iterations": 6000,
-    "reward_iterations": 2000,
-    "checkpoint_every": 500,
-    "agent": {"horizon": 25},
+# Where the harness's learner departs from the paper's (learner.vld): the reward is the paper's formula of a
+# learnt readout of the truth, the policy and value see the goal relative to that readout, and half the
+# controller's imagined goals lie near the drone. The paper's MLP reward and goal-only policy, retrained on
+# the committed MocapVel row's data, placed the drone no better than 12 cm and stopped 40 cm short of goals
+# near the walls: in its own model it held still where a PD controller on the readout scored three times
+# better. The readout versions flew 7 of the 9 scenarios from the same data and model.
+HARNESS_LEARNER: dict[str, Any] = {
+    "vld": {"reward_head": "readout", "relative_goal": True},
+    "agent": {"near_goal_fraction": 0.5},
 }
+CPU_BUDGET: dict[str, Any] = _merge(
+    HARNESS_LEARNER,
+    {
+        "iterations": 3000,
+        "model_lr": 3e-3,
+        "kl_warmup": 500,
+        "agent_start": 3000,
+        "agent_iterations": 6000,
+        "reward_iterations": 2000,
+        "checkpoint_every": 500,
+        "agent": {"horizon": 25},
+    },
+)
 PRESETS: dict[str, dict[str, Any]] = {
     "mocapvel": CPU_BUDGET,  # and the defaults: DataConfig.streams are its streams
     # Without velocity the initial state must be inferred from a longer history: a GRU, as in the paper.
-    "mocap": CPU_BUDGET
-    | {
-        "data": {"streams": ["mocap_pose", *IMU]},
-        "vld": {"init_encoder": "rnn", "init_window": 8},
-        "figure_columns": ["mocap_pose[0]", "mocap_pose[1]", "mocap_pose[2]"],
-    },
-    "lidarvel": CPU_BUDGET
-    | {
-        "data": {"streams": ["lidar", "lidar_rate", "lidar_velocity", "compass", *IMU]},
-        "vld": {"init_encoder": "rnn", "init_window": 8},
-        "figure_columns": ["lidar_velocity[0]", "lidar_velocity[2]", "compass[0]"],
-    },
-    "lidar": CPU_BUDGET
-    | {
-        "data": {"streams": ["lidar", "lidar_rate", "compass", *IMU]},
-        "vld": {"init_encoder": "rnn", "init_window": 8},
-        "figure_columns": ["lidar[0]", "compass[0]"],
-    },
+    "mocap": _merge(
+        CPU_BUDGET,
+        {
+            "data": {"streams": ["mocap_pose", *IMU]},
+            "vld": {"init_encoder": "rnn", "init_window": 8},
+            "figure_columns": ["mocap_pose[0]", "mocap_pose[1]", "mocap_pose[2]"],
+        },
+    ),
+    "lidarvel": _merge(
+        CPU_BUDGET,
+        {
+            "data": {"streams": ["lidar", "lidar_rate", "lidar_velocity", "compass", *IMU]},
+            "vld": {"init_encoder": "rnn", "init_window": 8},
+            "figure_columns": ["lidar_velocity[0]", "lidar_velocity[2]", "compass[0]"],
+        },
+    ),
+    "lidar": _merge(
+        CPU_BUDGET,
+        {
+            "data": {"streams": ["lidar", "lidar_rate", "compass", *IMU]},
+            "vld": {"init_encoder": "rnn", "init_window": 8},
+            "figure_columns": ["lidar[0]", "compass[0]"],
+        },
+    ),
     # Small and fast, for tests and smoke runs on synthetic data.
-    "tiny": {
-        "iterations": 60,
-        "agent_iterations": 20,
-        "reward_iterations": 10,
-        "reward_batch": 16,
-        "kl_warmup": 20,
-        "agent_start": 20,
-        "eval_every": 20,
-        "checkpoint_every": 20,
-        "data": {"window": 20, "action_delay": 0},  # the synthetic point mass answers within the step
-        "vld": {"z_dim": 6, "s_dim": 4, "bases": 4, "hidden": [32], "h_dim": 4},
-        "agent": {"hidden": [32], "horizon": 3, "batch": 16},
-        "model_batch": 8,
-    },
+    "tiny": _merge(
+        HARNESS_LEARNER,
+        {
+            "iterations": 60,
+            "agent_iterations": 20,
+            "reward_iterations": 10,
+            "reward_batch": 16,
+            "kl_warmup": 20,
+            "agent_start": 20,
+            "eval_every": 20,
+            "checkpoint_every": 20,
+            "data": {"window": 20, "action_delay": 0},  # the synthetic point mass answers within the step
+            "vld": {"z_dim": 6, "s_dim": 4, "bases": 4, "hidden": [32], "h_dim": 4},
+            "agent": {"hidden": [32], "horizon": 3, "batch": 16},
+            "model_batch": 8,
+        },
+    ),
 }
-
-
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
 
 
 def load_config(name_or_path: str, overrides: dict[str, Any] | None = None) -> TrainConfig:
@@ -220,9 +251,11 @@ def train(
 
     # Model, agent, optimisers: three Adams, so the actor's loss can never move the model or the critic.
     model = VLD(cfg.vld, obs_dim, ACT_DIM, GOAL_DIM).to(device)
+    model.reward_terms = (cfg.data.goal_scale, cfg.data.reward_scale, yaw_enabled)
     state_dim = cfg.vld.z_dim + cfg.vld.s_dim
-    policy = Policy(state_dim, GOAL_DIM, cfg.agent).to(device)
-    value = Value(state_dim, GOAL_DIM, cfg.agent).to(device)
+    goal_dim = GOAL_DIM + (RELATIVE_GOAL_DIM if cfg.vld.relative_goal else 0)
+    policy = Policy(state_dim, goal_dim, cfg.agent).to(device)
+    value = Value(state_dim, goal_dim, cfg.agent).to(device)
     target = copy.deepcopy(value).requires_grad_(False)
     opt_model = torch.optim.Adam(model.parameters(), cfg.model_lr)
     opt_policy = torch.optim.Adam(policy.parameters(), cfg.agent.policy_lr)
@@ -268,7 +301,8 @@ def train(
             | {k: v.state_dict() for k, v in (parts | optimisers).items()},
             ckpt_path,
         )  # fmt: skip
-        save_controller(out_dir / "controller.pt", model.filter, policy, cfg.data, obs_slices, iteration)
+        readout = model.reward if cfg.vld.relative_goal else None
+        save_controller(out_dir / "controller.pt", model.filter, policy, cfg.data, obs_slices, iteration, readout)
         return f"{ckpt_path} (iteration {iteration})"
 
     def agent_update(start_states: dict[str, torch.Tensor], it: int) -> dict[str, torch.Tensor]:
@@ -317,7 +351,9 @@ def train(
                     metrics |= fit_reward(model, pool, cfg, rng, yaw_enabled)
                 model.requires_grad_(False)
             if agent_turn:
-                step_metrics |= agent_update(pool_starts(pool, cfg.agent.batch, rng, cfg.data), it)
+                step_metrics |= agent_update(
+                    pool_starts(pool, cfg.agent.batch, rng, cfg.data, cfg.agent.near_goal_fraction), it
+                )
 
         if (it + 1) % cfg.eval_every == 0 or it + 1 in (cfg.iterations, total):
             # The model's last figures stay in the log lines of the controller phase, beside the agent's.
@@ -385,8 +421,12 @@ def fit_reward(
         return pool["z"][idx], acts, g, torch.from_numpy(r * d.reward_scale).to(dev)
 
     for i in range(cfg.reward_iterations):
-        z, a, g, r = batch(cfg.reward_batch, near=bool(i % 2))
-        loss = gaussian_nll(r, *model.reward_dist(z, a, g)).mean()
+        if model.cfg.reward_head == "readout":  # the truth needs no relabelled goals
+            idx = torch.from_numpy(rng.integers(0, len(pool["z"]), cfg.reward_batch)).to(pool["z"].device)
+            loss = readout_loss(model, pool["z"][idx], pool["truth"][idx]).mean()
+        else:
+            z, a, g, r = batch(cfg.reward_batch, near=bool(i % 2))
+            loss = gaussian_nll(r, *model.reward_dist(z, a, g)).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(head.parameters(), cfg.grad_clip)
@@ -401,11 +441,20 @@ def fit_reward(
     return rmse
 
 
-def pool_starts(pool: dict[str, torch.Tensor], n: int, rng: np.random.Generator, data: DataConfig):
+def pool_starts(
+    pool: dict[str, torch.Tensor], n: int, rng: np.random.Generator, data: DataConfig, near_fraction: float = 0.0
+):
     """n random states of the pool, each with a goal position drawn uniformly from the goal box (its yaw kept,
     as relabelling keeps it)."""
-    idx = torch.from_numpy(rng.integers(0, len(pool["z"]), n)).to(pool["z"].device)
-    pos = rng.uniform(data.goal_low, data.goal_high, (n, 3)) / data.goal_scale
+    idx_np = rng.integers(0, len(pool["z"]), n)
+    idx = torch.from_numpy(idx_np).to(pool["z"].device)
+    pos = rng.uniform(data.goal_low, data.goal_high, (n, 3))
+    if near_fraction:
+        k = round(near_fraction * n)
+        offset = rng.normal(size=(k, 3))
+        offset *= data.near_goal_m * rng.random((k, 1)) ** (1 / 3) / np.linalg.norm(offset, axis=1, keepdims=True)
+        pos[:k] = np.clip(pool["truth"][idx_np[:k], :3].cpu().numpy() + offset, data.goal_low, data.goal_high)
+    pos = pos / data.goal_scale
     goal = torch.cat([torch.from_numpy(pos.astype(np.float32)).to(pool["z"].device), pool["goal_yaw"][idx]], -1)
     return {"z": pool["z"][idx], "s": pool["s"][idx], "committed": pool["committed"][idx], "goal": goal}
 

@@ -9,6 +9,15 @@ that is):
     x_t ~ N(decoder(z_t))                                       likelihood p(x_t | z_t), diagonal Gaussian
     r_t ~ N(reward(sg(z_t), a_t, goal))                         learnt reward, gradient into z stopped
 
+The reward head comes in two kinds (`reward_head`). "mlp", the paper's: an MLP from (z, a, goal) to r. And
+"readout": an MLP reads the mocap truth (position, velocity, yaw) out of sg(z), trained on the recorded
+truth, and r is the paper's formula (learner.reward) of that readout, the goal and the action. The paper's
+MLP had to learn a squared distance to goals relabelled anywhere in the cage: its error near the goal
+(0.017 on held-out flights, the penalty of 13 cm) was as large as the reward differences that place the
+drone in the last 15 cm. The readout reads position to 3 to 5 cm; its reward is exact for exact truth.
+With `relative_goal` the policy and the value also see the goal minus the read-out position and the
+read-out velocity, both in the drone's heading frame, where roll and pitch act (`goal_inputs`).
+
 Documented departures from the bare equations (the paper allows them; the reference code does the same):
   * residual form: the mean is z + A_t z + B_t u rather than A_t z + B_t u, so an untrained model predicts
     "nothing changes" instead of "everything decays to zero"; base matrices start at randn / (m n_z) and
@@ -35,6 +44,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from learner.reward import CONTROL_WEIGHT, VELOCITY_WEIGHT, YAW_WEIGHT
+
 VAR_FLOOR = 1e-5
 VAR_CEIL = 1e4
 OBS_CLIP = 10.0
@@ -49,6 +60,8 @@ class VLDConfig:
     init_encoder: str = "mlp"  # "mlp" over the first window, or "rnn" (GRU) where velocity is not observed
     init_window: int = 3  # steps the initial-state encoder reads; onboard, the controller waits for them
     h_dim: int = 32  # the initial-state latent h
+    reward_head: str = "mlp"  # "mlp": r from (z, a, goal); "readout": the paper's formula on a readout of z
+    relative_goal: bool = False  # policy and value also see the goal relative to the readout, heading frame
 
 
 @dataclass
@@ -243,17 +256,82 @@ class VLD(nn.Module):
         self.cfg = cfg
         self.filter = Filter(cfg, obs_dim, act_dim)
         self.decoder = GaussianMLP(cfg.z_dim, obs_dim, cfg.hidden, init_var=0.1)  # data live in [-1, 1]
-        self.reward = GaussianMLP(cfg.z_dim + act_dim + goal_dim, 1, cfg.hidden)
+        if cfg.reward_head not in ("mlp", "readout"):
+            raise ValueError(f"vld reward_head={cfg.reward_head!r}: 'mlp' or 'readout'")
+        if cfg.relative_goal and cfg.reward_head != "readout":
+            raise ValueError("vld relative_goal needs reward_head = 'readout': the goal is relative to its readout")
+        if cfg.reward_head == "readout":
+            self.reward = mlp(cfg.z_dim, TRUTH_FEATURES, cfg.hidden)
+        else:
+            self.reward = GaussianMLP(cfg.z_dim + act_dim + goal_dim, 1, cfg.hidden)
+        # What the readout's reward needs of the data config and the flights: goal_scale (m), reward_scale,
+        # yaw_enabled. train() sets them from the data.
+        self.reward_terms = (2.0, 1.0, False)
 
     def reward_dist(self, z: Tensor, a: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
         """Mean and variance of p(r | z, a, goal), (..., ). The paper's reward is a sum of negative squares, so
         its mean is -softplus(.) <= 0: an unconstrained head extrapolated to positive rewards in imagined
-        states no flight had visited, and the policy learnt to chase them into the walls."""
+        states no flight had visited, and the policy learnt to chase them into the walls. The readout's mean is
+        the formula's, <= 0 by construction; its variance, a constant, is not used."""
+        if self.cfg.reward_head == "readout":
+            return readout_reward(self.reward(z), a, goal, *self.reward_terms), torch.full_like(z[..., 0], 1e-2)
         mean, var = self.reward(torch.cat([z, a, goal], dim=-1))
         return -torch.nn.functional.softplus(mean.squeeze(-1)), var.squeeze(-1)
 
     def reward_mean(self, z: Tensor, a: Tensor, goal: Tensor) -> Tensor:
         return self.reward_dist(z, a, goal)[0]
+
+    def goal_inputs(self, z: Tensor, goal: Tensor) -> Tensor:
+        """What the policy and the value see of the goal in state z."""
+        if not self.cfg.relative_goal:
+            return goal
+        return torch.cat([goal, relative_goal(self.reward(z), goal, self.reward_terms[0])], -1)
+
+
+TRUTH_FEATURES = 8  # position (3), velocity (3), cos and sin of yaw
+
+
+def truth_features(truth: Tensor) -> Tensor:
+    """(..., 7) mocap truth (position, velocity, yaw) -> (..., 8) what the readout head predicts: yaw as its
+    cosine and sine, which have no wrap-around."""
+    truth = truth.float()
+    return torch.cat([truth[..., :6], torch.cos(truth[..., 6:]), torch.sin(truth[..., 6:])], -1)
+
+
+RELATIVE_GOAL_DIM = 6
+
+
+def relative_goal(feat: Tensor, goal: Tensor, goal_scale: float) -> Tensor:
+    """(..., 6): the goal minus the read-out position, and the read-out velocity, both turned into the
+    drone's heading frame (the frame its roll and pitch act in), from readout features and goal features."""
+    c, s = feat[..., 6], feat[..., 7]
+    norm = torch.sqrt(c * c + s * s).clamp(min=1e-6)
+    c, s = c / norm, s / norm
+    d = goal[..., :3] * goal_scale - feat[..., :3]
+    v = feat[..., 3:6]
+    return torch.stack(
+        [c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2],
+         c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1], v[..., 2]], -1,
+    )  # fmt: skip
+
+
+def readout_reward(feat: Tensor, a: Tensor, goal: Tensor, goal_scale: float, reward_scale: float,
+                   yaw_enabled: bool) -> Tensor:  # fmt: skip
+    """The paper's reward (learner.reward) of truth features (..., 8), actions (..., 32) and goal features."""
+    r = -(feat[..., :3] - goal[..., :3] * goal_scale).pow(2).sum(-1)
+    r = r - VELOCITY_WEIGHT * feat[..., 3:6].pow(2).sum(-1)
+    r = r - CONTROL_WEIGHT * a.unflatten(-1, (8, 4)).pow(2).sum(-1).mean(-1)
+    if yaw_enabled:
+        c, s, gc, gs = feat[..., 6], feat[..., 7], goal[..., 3], goal[..., 4]
+        r = r - YAW_WEIGHT * torch.atan2(s * gc - c * gs, c * gc + s * gs).pow(2)
+    return r * reward_scale
+
+
+def readout_loss(model: VLD, z: Tensor, truth: Tensor) -> Tensor:
+    """Squared error of the readout against the truth features, summed over them: (...,). A plain squared
+    error: the Gaussian NLL let the head shrink its variance on the training flights and read held-out ones
+    worse (6.4 against 5.1 cm near the centre, 19 against 14 cm within 0.5 m of the walls)."""
+    return (model.reward(z) - truth_features(truth)).pow(2).sum(-1)
 
 
 def model_loss(
@@ -273,7 +351,10 @@ def model_loss(
         "kl_h": kl_normal(*out["h"], torch.zeros_like(out["h"][0]), torch.ones_like(out["h"][1])).sum(-1),
     }
     r_mean, r_var = model.reward_dist(out["z"].detach(), batch["a"], batch["goal"])
-    per_window["reward"] = gaussian_nll(batch["r"], r_mean, r_var).sum(1)
+    if model.cfg.reward_head == "readout":
+        per_window["reward"] = readout_loss(model, out["z"].detach(), batch["truth"]).sum(1)
+    else:
+        per_window["reward"] = gaussian_nll(batch["r"], r_mean, r_var).sum(1)
     terms = {k: v.mean() / steps for k, v in per_window.items()}
     penalised = {}
     for name in ("z", "s"):

@@ -11,6 +11,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from learner.reward import reward
 from learner.vld import (
     VLD,
     Filter,
@@ -21,6 +22,9 @@ from learner.vld import (
     gaussian_nll,
     kl_normal,
     model_loss,
+    readout_reward,
+    relative_goal,
+    truth_features,
 )
 
 
@@ -202,3 +206,24 @@ def test_free_nats_stop_penalising_a_kl_below_them():
     per_unit = 2 * 1e3 * 5 / 6  # (kl_z + kl_s) x 5 transitions / 6 steps
     torch.testing.assert_close(losses[1.0] - losses[0.0], torch.tensor(per_unit))
     torch.testing.assert_close(losses[5.0] - losses[0.0], torch.tensor(5 * per_unit))
+
+
+def test_the_readout_reward_is_the_papers_reward_of_the_read_out_truth() -> None:
+    rng = np.random.default_rng(0)
+    pos, vel, yaw = rng.uniform(-1, 1, (50, 3)), rng.uniform(-1, 1, (50, 3)), rng.uniform(-3, 3, 50)
+    goal_pos, goal_yaw, acts = rng.uniform(-1, 1, (50, 3)), rng.uniform(-3, 3, 50), rng.uniform(-1, 1, (50, 8, 4))
+    truth = torch.tensor(np.concatenate([pos, vel, yaw[:, None]], 1))
+    goal = torch.tensor(np.concatenate([goal_pos / 2.0, np.cos(goal_yaw)[:, None], np.sin(goal_yaw)[:, None]], 1))
+    for yaw_enabled in (False, True):
+        got = readout_reward(truth_features(truth), torch.tensor(acts).float().flatten(1), goal.float(), 2.0, 1.0,
+                             yaw_enabled)  # fmt: skip
+        want = reward(pos, goal_pos, yaw, goal_yaw, vel, acts, yaw_enabled)
+        np.testing.assert_allclose(got.numpy(), want, rtol=1e-5, atol=1e-5)
+
+
+def test_relative_goal_by_hand_facing_north() -> None:
+    # Facing north (cage yaw 90 deg), a goal 1 m north and 0.5 m up is straight ahead and above; a velocity
+    # to the east is to the drone's right (-y in its FLU heading frame).
+    feat = torch.tensor([[0.2, 0.3, 1.0, 0.4, 0.0, 0.1, 0.0, 1.0]])
+    goal = torch.tensor([[0.2 / 2.0, 1.3 / 2.0, 1.5 / 2.0, 1.0, 0.0]])
+    np.testing.assert_allclose(relative_goal(feat, goal, 2.0)[0].numpy(), [1.0, 0.0, 0.5, 0.0, -0.4, 0.1], atol=1e-6)

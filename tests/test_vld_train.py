@@ -151,9 +151,11 @@ def test_a_warm_started_run_goes_on_from_the_other_runs_networks(data, tmp_path)
     assert 0 < max(moved) < 0.1  # one Adam step from the first run's model, not a fresh one
 
 
-def test_the_reward_fit_brings_the_heads_error_near_the_goal_down():
+@pytest.mark.parametrize("head", ["readout", "mlp"])
+def test_the_reward_fit_brings_the_heads_error_near_the_goal_down(head):
     """Latents that carry position and velocity exactly: what is left is the head's own error, near and far."""
-    cfg = tiny(reward_iterations=800, reward_batch=256, model_lr=3e-3)
+    vld = {"reward_head": head, "relative_goal": head == "readout"}
+    cfg = tiny(reward_iterations=800, reward_batch=256, model_lr=3e-3, vld=vld)
     rng = np.random.default_rng(0)
     n = 4000
     truth = np.c_[rng.uniform(-1, 1, (n, 2)), rng.uniform(0.3, 1.6, n), rng.normal(0, 0.3, (n, 3)), np.zeros(n)]
@@ -166,7 +168,7 @@ def test_the_reward_fit_brings_the_heads_error_near_the_goal_down():
     }
     torch.manual_seed(0)
     model = train_mod.VLD(cfg.vld, 3, train_mod.ACT_DIM, train_mod.GOAL_DIM)
-    untrained = train_mod.fit_reward(model, pool, tiny(reward_iterations=0), np.random.default_rng(1), False)
+    untrained = train_mod.fit_reward(model, pool, tiny(reward_iterations=0, vld=vld), np.random.default_rng(1), False)
     fitted = train_mod.fit_reward(model, pool, cfg, np.random.default_rng(1), False)
     assert fitted["reward_fit_rmse_near"] < 0.25 * untrained["reward_fit_rmse_near"], (untrained, fitted)
     assert fitted["reward_fit_rmse_far"] < 0.25 * untrained["reward_fit_rmse_far"]
