@@ -193,6 +193,21 @@ def test_relabelled_goals_come_with_the_reward_recomputed_from_the_truth():
         np.testing.assert_array_equal(batch["u"][w], batch["prev"][w])  # action_delay 1, the default
 
 
+def test_near_goals_lie_within_reach_of_their_start_and_the_rest_fill_the_goal_box():
+    rng = np.random.default_rng(0)
+    n, data = 2000, DataConfig()
+    truth = np.c_[rng.uniform(data.goal_low, data.goal_high, (n, 3)), np.zeros((n, 4))].astype(np.float32)
+    index = torch.arange(n, dtype=torch.float32)[:, None].expand(n, 6)  # z tells which pool state was drawn
+    pool = {"z": index, "s": torch.zeros(n, 4), "committed": torch.zeros(n, 2, 8, 4),
+            "truth": torch.from_numpy(truth), "goal_yaw": torch.tensor([[1.0, 0.0]]).expand(n, 2)}  # fmt: skip
+    starts = train_mod.pool_starts(pool, 400, np.random.default_rng(1), data, near_fraction=0.5)
+    goal = starts["goal"][:, :3].numpy() * data.goal_scale
+    assert np.all(goal >= np.array(data.goal_low) - 1e-6) and np.all(goal <= np.array(data.goal_high) + 1e-6)
+    distance = np.linalg.norm(goal - truth[starts["z"][:, 0].long().numpy(), :3], axis=1)
+    assert np.all(distance[:200] <= data.near_goal_m + 1e-5)  # the near half
+    assert np.median(distance[200:]) > 1.5 * data.near_goal_m  # the uniform half: most of a metre away
+
+
 def test_configs_are_typed_and_a_typo_is_an_error(tmp_path):
     (tmp_path / "c.toml").write_text('preset = "mocap"\nseed = 3\n[agent]\nhorizon = 5\n')
     cfg = load_config(str(tmp_path / "c.toml"))
