@@ -72,6 +72,9 @@ class TrainConfig:
     grad_clip: float = 1.0  # gradient-norm clip for the model, the actor and the critic
     kl_warmup: int = 1000  # iterations over which the KL weight rises linearly from 0 to 1
     agent_start: int = 2000  # model-only iterations before the actor and critic train
+    # A warm start (`train(warm_start=...)`) also takes the other run's policy and critic. False: only its
+    # model, with a fresh policy and critic trained from the start (see HARNESS_LEARNER).
+    warm_agent: bool = True
     model_every: int = 1  # update rates, in iterations
     actor_every: int = 1
     critic_every: int = 1
@@ -104,9 +107,13 @@ IMU = ["imu_attitude", "imu_acc", "battery"]
 # the committed MocapVel row's data, placed the drone no better than 12 cm and stopped 40 cm short of goals
 # near the walls: in its own model it held still where a PD controller on the readout scored three times
 # better. The readout versions flew 7 of the 9 scenarios from the same data and model.
+# In later rounds the policy and critic start afresh on the retrained model: taken over from the round
+# before, their mean KL from the prior rose from 2 to 19 within 2500 iterations (saturated, bang-bang
+# actions) and round 1's controller hit the walls in 5 of 9 flights, where round 0's had flown 7 of 9.
 HARNESS_LEARNER: dict[str, Any] = {
     "vld": {"reward_head": "readout", "relative_goal": True},
     "agent": {"near_goal_fraction": 0.5},
+    "warm_agent": False,
 }
 CPU_BUDGET: dict[str, Any] = _merge(
     HARNESS_LEARNER,
@@ -285,8 +292,9 @@ def train(
         start, last_good = ckpt["iteration"], f"{ckpt_path} (iteration {ckpt['iteration']})"
     elif warm_start is not None:
         ckpt = torch.load(Path(warm_start), map_location="cpu", weights_only=True)
-        for name, obj in (parts | optimisers).items():
-            obj.load_state_dict(ckpt[name])
+        taken = ("model", "opt_model") if not cfg.warm_agent else tuple(parts | optimisers)
+        for name in taken:
+            (parts | optimisers)[name].load_state_dict(ckpt[name])
 
     if not yaw_enabled:
         # The drone holds yaw at centre when yaw actuation is disabled (CommandShaper), so the imagined flights

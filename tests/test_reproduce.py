@@ -38,9 +38,11 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     assert names == {"pid", "policy1"}  # the learnt controller flew the second round
     policy = [e for e in episodes if e.name.startswith("policy1")]
     assert all(e.meta["controller"].endswith("train_r0/controller.pt") for e in policy)
-    # Model, then controller iterations; the second round goes on from the first for half as many.
-    agent = load_config("tiny").agent_iterations
-    for r, iterations in ((0, 30 + agent), (1, 15 + agent // 2)):
+    # Model, then controller iterations; the second round goes on from the first's model for half as many
+    # model iterations, and trains a fresh policy and critic for as many controller iterations (warm_agent).
+    tiny = load_config("tiny")
+    assert not tiny.warm_agent
+    for r, iterations in ((0, 30 + tiny.agent_iterations), (1, 15 + tiny.agent_iterations)):
         log = [json.loads(line) for line in (out / f"train_r{r}" / "train_log.jsonl").read_text().splitlines()]
         assert log and log[-1]["iteration"] == iterations
     second = torch.load(out / "train_r1" / "checkpoint.pt", weights_only=True)

@@ -138,15 +138,23 @@ def test_with_yaw_disabled_the_policy_never_commands_yaw(tmp_path, yaw_enabled):
     assert actions[..., [0, 1, 3]].abs().max() > 0
 
 
-def test_a_warm_started_run_goes_on_from_the_other_runs_networks(data, tmp_path):
+@pytest.mark.parametrize("warm_agent", [True, False])
+def test_a_warm_started_run_goes_on_from_the_other_runs_networks(data, tmp_path, warm_agent):
     train(tiny(), data, tmp_path / "first", progress=False)
-    train(tiny(iterations=1, agent_iterations=0), data, tmp_path / "next", progress=False,
+    train(tiny(iterations=1, agent_iterations=0, warm_agent=warm_agent), data, tmp_path / "next", progress=False,
           warm_start=tmp_path / "first" / "checkpoint.pt")  # fmt: skip
     first = torch.load(tmp_path / "first" / "checkpoint.pt", weights_only=True)
     after = torch.load(tmp_path / "next" / "checkpoint.pt", weights_only=True)
     assert after["iteration"] == 1
-    for key in first["policy"]:  # one model iteration, before agent_start: the policy is the first run's
-        torch.testing.assert_close(first["policy"][key], after["policy"][key], rtol=0, atol=0)
+    # One model iteration, before agent_start: the policy is the first run's, or with warm_agent false a fresh
+    # one (a fresh run's policy: the same seed draws the same initial weights).
+    fresh = torch.load(tmp_path / "first" / "checkpoint.pt", weights_only=True) if warm_agent else None
+    if not warm_agent:
+        train(tiny(iterations=1, agent_iterations=0), data, tmp_path / "fresh", progress=False)
+        fresh = torch.load(tmp_path / "fresh" / "checkpoint.pt", weights_only=True)
+    for key in first["policy"]:
+        torch.testing.assert_close(fresh["policy"][key], after["policy"][key], rtol=0, atol=0)
+    assert warm_agent or any(not torch.equal(first["policy"][k], after["policy"][k]) for k in first["policy"])
     moved = [float((first["model"][k] - after["model"][k]).abs().max()) for k in first["model"]]
     assert 0 < max(moved) < 0.1  # one Adam step from the first run's model, not a fresh one
 

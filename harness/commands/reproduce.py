@@ -102,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
     # A later round starts from the last one's networks: its KL is already at full weight.
     later = overrides | {
         "iterations": max(1, round(first.iterations * args.round_fraction)),
-        "agent_iterations": round(first.agent_iterations * args.round_fraction),
+        # A fresh policy and critic (warm_agent false) get the first round's whole controller budget.
+        "agent_iterations": round(first.agent_iterations * (args.round_fraction if first.warm_agent else 1)),
         "kl_warmup": 1,
     }
     scenario = load_scenario(args.scenarios)
