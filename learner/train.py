@@ -103,10 +103,11 @@ IMU = ["imu_attitude", "imu_acc", "battery"]
 # longer than the paper's 3 to 10 steps: over 0.7 s a policy never saw that a fast climb overshoots.
 # Where the harness's learner departs from the paper's (learner.vld): the reward is the paper's formula of a
 # learnt readout of the truth, the policy and value see the goal relative to that readout, and half the
-# controller's imagined goals lie near the drone. The paper's MLP reward and goal-only policy, retrained on
-# the committed MocapVel row's data, placed the drone no better than 12 cm and stopped 40 cm short of goals
-# near the walls: in its own model it held still where a PD controller on the readout scored three times
-# better. The readout versions flew 7 of the 9 scenarios from the same data and model.
+# controller's imagined goals lie near the drone. The paper's learner (the MocapVel row at 6eb722f: 5/9,
+# 16.5 cm) stopped 40 cm short of goals near the walls. Retrained with the readout reward alone, its policy
+# still held still in its own model, at (0.67, 0.54) m for a goal at (0.9, 0.9) m, where a PD controller on
+# the readout, flown in the same model, reached the goal (imagined return -1.9 against -6.4). With the
+# relative goal and the near goals, the controller phase alone on the same data and model flew 7 of 9.
 # In later rounds the policy and critic start afresh on the retrained model: taken over from the round
 # before, their mean KL from the prior rose from 2 to 19 within 2500 iterations (saturated, bang-bang
 # actions) and round 1's controller hit the walls in 5 of 9 flights, where round 0's had flown 7 of 9.

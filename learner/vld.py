@@ -13,8 +13,9 @@ The reward head comes in two kinds (`reward_head`). "mlp", the paper's: an MLP f
 "readout": an MLP reads the mocap truth (position, velocity, yaw) out of sg(z), trained on the recorded
 truth, and r is the paper's formula (learner.reward) of that readout, the goal and the action. The paper's
 MLP had to learn a squared distance to goals relabelled anywhere in the cage: its error near the goal
-(0.017 on held-out flights, the penalty of 13 cm) was as large as the reward differences that place the
-drone in the last 15 cm. The readout reads position to 3 to 5 cm; its reward is exact for exact truth.
+(0.017 on the training flights' states, the penalty of 13 cm) was as large as the reward differences that
+place the drone in the last 15 cm. The readout reads held-out positions to about 5 cm away from the walls
+(14 cm within 0.5 m of them, where the data is thin); its reward is exact for an exact readout.
 With `relative_goal` the policy and the value also see the goal minus the read-out position and the
 read-out velocity, both in the drone's heading frame, where roll and pitch act (`goal_inputs`).
 
