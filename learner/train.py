@@ -293,9 +293,9 @@ def train(
         start, last_good = ckpt["iteration"], f"{ckpt_path} (iteration {ckpt['iteration']})"
     elif warm_start is not None:
         ckpt = torch.load(Path(warm_start), map_location="cpu", weights_only=True)
-        taken = ("model", "opt_model") if not cfg.warm_agent else tuple(parts | optimisers)
-        for name in taken:
-            (parts | optimisers)[name].load_state_dict(ckpt[name])
+        for name, obj in (parts | optimisers).items():
+            if cfg.warm_agent or name in ("model", "opt_model"):
+                obj.load_state_dict(ckpt[name])
 
     if not yaw_enabled:
         # The drone holds yaw at centre when yaw actuation is disabled (CommandShaper), so the imagined flights
@@ -399,6 +399,14 @@ def filtered_pool(model: VLD, windows: dict[str, np.ndarray], device: torch.devi
     return {k: torch.cat(v) for k, v in parts.items()}
 
 
+def offsets_within(rng: np.random.Generator, n: int, radius: float, radius_power: float) -> np.ndarray:
+    """n random 3D offsets no longer than `radius`: uniform directions, lengths radius * U^radius_power
+    (1/3 spreads them uniformly over the ball; 1 puts more of them near the centre)."""
+    offset = rng.normal(size=(n, 3))
+    offset *= radius * rng.random((n, 1)) ** radius_power / np.linalg.norm(offset, axis=1, keepdims=True)
+    return offset
+
+
 def fit_reward(
     model: VLD, pool: dict[str, torch.Tensor], cfg: TrainConfig, rng: np.random.Generator, yaw_enabled: bool
 ) -> dict[str, float]:
@@ -416,9 +424,7 @@ def fit_reward(
         idx = rng.integers(0, len(pool["z"]), n)
         truth = pool["truth"][idx].cpu().numpy()
         if near:
-            offset = rng.normal(size=(n, 3))
-            offset *= d.near_goal_m * rng.random((n, 1)) / np.linalg.norm(offset, axis=1, keepdims=True)
-            pos = truth[:, :3] + offset
+            pos = truth[:, :3] + offsets_within(rng, n, d.near_goal_m, radius_power=1.0)
         else:
             pos = rng.uniform(d.goal_low, d.goal_high, (n, 3))
         goal = np.concatenate([pos, pool["goal_quat"][idx].cpu().numpy()], 1).astype(np.float32)
@@ -460,8 +466,7 @@ def pool_starts(
     pos = rng.uniform(data.goal_low, data.goal_high, (n, 3))
     if near_fraction:
         k = round(near_fraction * n)
-        offset = rng.normal(size=(k, 3))
-        offset *= data.near_goal_m * rng.random((k, 1)) ** (1 / 3) / np.linalg.norm(offset, axis=1, keepdims=True)
+        offset = offsets_within(rng, k, data.near_goal_m, radius_power=1 / 3)  # uniform in the ball
         pos[:k] = np.clip(pool["truth"][idx_np[:k], :3].cpu().numpy() + offset, data.goal_low, data.goal_high)
     pos = pos / data.goal_scale
     goal = torch.cat([torch.from_numpy(pos.astype(np.float32)).to(pool["z"].device), pool["goal_yaw"][idx]], -1)

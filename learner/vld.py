@@ -270,16 +270,18 @@ class VLD(nn.Module):
         self.reward_terms = (2.0, 1.0, False)
 
     def reward_dist(self, z: Tensor, a: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
-        """Mean and variance of p(r | z, a, goal), (..., ). The paper's reward is a sum of negative squares, so
-        its mean is -softplus(.) <= 0: an unconstrained head extrapolated to positive rewards in imagined
-        states no flight had visited, and the policy learnt to chase them into the walls. The readout's mean is
-        the formula's, <= 0 by construction; its variance, a constant, is not used."""
-        if self.cfg.reward_head == "readout":
-            return readout_reward(self.reward(z), a, goal, *self.reward_terms), torch.full_like(z[..., 0], 1e-2)
+        """The "mlp" head's mean and variance of p(r | z, a, goal), (..., ). The paper's reward is a sum of
+        negative squares, so its mean is -softplus(.) <= 0: an unconstrained head extrapolated to positive
+        rewards in imagined states no flight had visited, and the policy learnt to chase them into the walls."""
+        if self.cfg.reward_head != "mlp":
+            raise ValueError(f"reward_head {self.cfg.reward_head!r} has no reward variance; use reward_mean")
         mean, var = self.reward(torch.cat([z, a, goal], dim=-1))
         return -torch.nn.functional.softplus(mean.squeeze(-1)), var.squeeze(-1)
 
     def reward_mean(self, z: Tensor, a: Tensor, goal: Tensor) -> Tensor:
+        """The reward either head predicts; the readout's is the formula's, <= 0 by construction."""
+        if self.cfg.reward_head == "readout":
+            return readout_reward(self.reward(z), a, goal, *self.reward_terms)
         return self.reward_dist(z, a, goal)[0]
 
     def goal_inputs(self, z: Tensor, goal: Tensor) -> Tensor:
@@ -351,10 +353,12 @@ def model_loss(
         "reconstruction_weighted": (beta_weights(decoded[1], weights.nll_beta) * gaussian_nll(x, *decoded)).sum((1, 2)),
         "kl_h": kl_normal(*out["h"], torch.zeros_like(out["h"][0]), torch.ones_like(out["h"][1])).sum(-1),
     }
-    r_mean, r_var = model.reward_dist(out["z"].detach(), batch["a"], batch["goal"])
+    z = out["z"].detach()
     if model.cfg.reward_head == "readout":
-        per_window["reward"] = readout_loss(model, out["z"].detach(), batch["truth"]).sum(1)
+        r_mean = model.reward_mean(z, batch["a"], batch["goal"])
+        per_window["reward"] = readout_loss(model, z, batch["truth"]).sum(1)
     else:
+        r_mean, r_var = model.reward_dist(z, batch["a"], batch["goal"])
         per_window["reward"] = gaussian_nll(batch["r"], r_mean, r_var).sum(1)
     terms = {k: v.mean() / steps for k, v in per_window.items()}
     penalised = {}
