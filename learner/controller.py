@@ -27,7 +27,7 @@ from learner.config import from_dict
 from learner.data import ACT_DIM, GOAL_DIM, DataConfig, goal_features, obs_columns
 from learner.episode import CHANNELS, SUB_ACTIONS, atomic_write
 from learner.mbac import AgentConfig, Policy
-from learner.vld import RELATIVE_GOAL_DIM, TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal
+from learner.vld import TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal, relative_goal_dim
 
 CHECKPOINT_KIND = "flyhil-controller-v1"
 
@@ -132,7 +132,8 @@ class LearntController:
             self.older = committed[0]
         g = torch.from_numpy(goal_features(goal.astype(np.float32), self.data.goal_scale))[None]
         if self.readout is not None:
-            g = torch.cat([g, relative_goal(self.readout(self.z), g, self.data.goal_scale)], -1)
+            rel = relative_goal(self.readout(self.z), g, self.data.goal_scale, self.filter.cfg.relative_yaw)
+            g = torch.cat([g, rel], -1)
         out = self.policy(
             torch.cat([self.z, self.s], -1),
             torch.from_numpy(committed)[None],
@@ -167,6 +168,6 @@ def load_controller(path: str | Path, sample: bool = False, seed: int = 0) -> Le
     if vld_cfg.relative_goal:
         readout = mlp(vld_cfg.z_dim, TRUTH_FEATURES, vld_cfg.hidden)
         readout.load_state_dict(ckpt["readout"])
-    policy = Policy(vld_cfg.z_dim + vld_cfg.s_dim, GOAL_DIM + (RELATIVE_GOAL_DIM if readout else 0), agent_cfg)
+    policy = Policy(vld_cfg.z_dim + vld_cfg.s_dim, GOAL_DIM + relative_goal_dim(vld_cfg), agent_cfg)
     policy.load_state_dict(ckpt["policy"])
     return LearntController(filt, policy, data_cfg, obs_slices, sample, seed, readout)

@@ -47,7 +47,6 @@ from learner.figures import column_index, plot_predictions
 from learner.mbac import AgentConfig, Policy, Value, actor_gradients, agent_losses, polyak
 from learner.reward import reward
 from learner.vld import (
-    RELATIVE_GOAL_DIM,
     VLD,
     LossWeights,
     VLDConfig,
@@ -55,6 +54,7 @@ from learner.vld import (
     model_loss,
     prediction_errors,
     readout_loss,
+    relative_goal_dim,
 )
 
 
@@ -111,8 +111,9 @@ IMU = ["imu_attitude", "imu_acc", "battery"]
 # In later rounds the policy and critic start afresh on the retrained model: taken over from the round
 # before, their mean KL from the prior rose from 2 to 19 within 2500 iterations (saturated, bang-bang
 # actions) and round 1's controller hit the walls in 5 of 9 flights, where round 0's had flown 7 of 9.
+# With yaw active they also see the yaw error, as the position error: the paper's learner flew 5/9 (MocapVel).
 HARNESS_LEARNER: dict[str, Any] = {
-    "vld": {"reward_head": "readout", "relative_goal": True},
+    "vld": {"reward_head": "readout", "relative_goal": True, "relative_yaw": True},
     "agent": {"near_goal_fraction": 0.5},
     "warm_agent": False,
 }
@@ -261,7 +262,7 @@ def train(
     model = VLD(cfg.vld, obs_dim, ACT_DIM, GOAL_DIM).to(device)
     model.reward_terms = (cfg.data.goal_scale, cfg.data.reward_scale, yaw_enabled)
     state_dim = cfg.vld.z_dim + cfg.vld.s_dim
-    goal_dim = GOAL_DIM + (RELATIVE_GOAL_DIM if cfg.vld.relative_goal else 0)
+    goal_dim = GOAL_DIM + relative_goal_dim(cfg.vld)
     policy = Policy(state_dim, goal_dim, cfg.agent).to(device)
     value = Value(state_dim, goal_dim, cfg.agent).to(device)
     target = copy.deepcopy(value).requires_grad_(False)

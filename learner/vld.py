@@ -17,7 +17,8 @@ MLP had to learn a squared distance to goals relabelled anywhere in the cage: it
 place the drone in the last 15 cm. The readout reads held-out positions to about 5 cm away from the walls
 (14 cm within 0.5 m of them, where the data is thin); its reward is exact for an exact readout.
 With `relative_goal` the policy and the value also see the goal minus the read-out position and the
-read-out velocity, both in the drone's heading frame, where roll and pitch act (`goal_inputs`).
+read-out velocity, both in the drone's heading frame, where roll and pitch act (`goal_inputs`); with
+`relative_yaw` also the yaw error to the goal, as its cosine and sine.
 
 Documented departures from the bare equations (the paper allows them; the reference code does the same):
   * residual form: the mean is z + A_t z + B_t u rather than A_t z + B_t u, so an untrained model predicts
@@ -63,6 +64,7 @@ class VLDConfig:
     h_dim: int = 32  # the initial-state latent h
     reward_head: str = "mlp"  # "mlp": r from (z, a, goal); "readout": the paper's formula on a readout of z
     relative_goal: bool = False  # policy and value also see the goal relative to the readout, heading frame
+    relative_yaw: bool = False  # ... and the yaw error to the goal's yaw, as its cosine and sine
 
 
 @dataclass
@@ -261,6 +263,8 @@ class VLD(nn.Module):
             raise ValueError(f"vld reward_head={cfg.reward_head!r}: 'mlp' or 'readout'")
         if cfg.relative_goal and cfg.reward_head != "readout":
             raise ValueError("vld relative_goal needs reward_head = 'readout': the goal is relative to its readout")
+        if cfg.relative_yaw and not cfg.relative_goal:
+            raise ValueError("vld relative_yaw needs relative_goal: it adds the yaw to the relative goal")
         if cfg.reward_head == "readout":
             self.reward = mlp(cfg.z_dim, TRUTH_FEATURES, cfg.hidden)
         else:
@@ -288,7 +292,7 @@ class VLD(nn.Module):
         """What the policy and the value see of the goal in state z."""
         if not self.cfg.relative_goal:
             return goal
-        return torch.cat([goal, relative_goal(self.reward(z), goal, self.reward_terms[0])], -1)
+        return torch.cat([goal, relative_goal(self.reward(z), goal, self.reward_terms[0], self.cfg.relative_yaw)], -1)
 
 
 TRUTH_FEATURES = 8  # position (3), velocity (3), cos and sin of yaw
@@ -301,21 +305,26 @@ def truth_features(truth: Tensor) -> Tensor:
     return torch.cat([truth[..., :6], torch.cos(truth[..., 6:]), torch.sin(truth[..., 6:])], -1)
 
 
-RELATIVE_GOAL_DIM = 6
+def relative_goal_dim(cfg: VLDConfig) -> int:
+    """How many goal features `relative_goal` adds for this config (0 without it)."""
+    return (6 + 2 * cfg.relative_yaw) if cfg.relative_goal else 0
 
 
-def relative_goal(feat: Tensor, goal: Tensor, goal_scale: float) -> Tensor:
+def relative_goal(feat: Tensor, goal: Tensor, goal_scale: float, yaw: bool = False) -> Tensor:
     """(..., 6): the goal minus the read-out position, and the read-out velocity, both turned into the
-    drone's heading frame (the frame its roll and pitch act in), from readout features and goal features."""
+    drone's heading frame (the frame its roll and pitch act in), from readout features and goal features.
+    With `yaw`, (..., 8): also the cosine and sine of the goal's yaw minus the read-out yaw."""
     c, s = feat[..., 6], feat[..., 7]
     norm = torch.sqrt(c * c + s * s).clamp(min=1e-6)
     c, s = c / norm, s / norm
     d = goal[..., :3] * goal_scale - feat[..., :3]
     v = feat[..., 3:6]
-    return torch.stack(
-        [c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2],
-         c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1], v[..., 2]], -1,
-    )  # fmt: skip
+    parts = [c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2],
+             c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1], v[..., 2]]  # fmt: skip
+    if yaw:
+        gc, gs = goal[..., 3], goal[..., 4]
+        parts += [gc * c + gs * s, gs * c - gc * s]
+    return torch.stack(parts, -1)
 
 
 def readout_reward(feat: Tensor, a: Tensor, goal: Tensor, goal_scale: float, reward_scale: float,

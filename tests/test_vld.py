@@ -227,3 +227,17 @@ def test_relative_goal_by_hand_facing_north() -> None:
     feat = torch.tensor([[0.2, 0.3, 1.0, 0.4, 0.0, 0.1, 0.0, 1.0]])
     goal = torch.tensor([[0.2 / 2.0, 1.3 / 2.0, 1.5 / 2.0, 1.0, 0.0]])
     np.testing.assert_allclose(relative_goal(feat, goal, 2.0)[0].numpy(), [1.0, 0.0, 0.5, 0.0, -0.4, 0.1], atol=1e-6)
+    # With the yaw: the goal faces east (yaw 0), a quarter turn clockwise from the drone's heading.
+    np.testing.assert_allclose(relative_goal(feat, goal, 2.0, yaw=True)[0, 6:].numpy(), [0.0, -1.0], atol=1e-6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi), st.floats(0.2, 3.0))
+def test_relative_yaw_is_the_wrapped_yaw_error(yaw: float, goal_yaw: float, norm: float) -> None:
+    # The readout's (cos, sin) need not be a unit vector; the error is that of its direction.
+    feat = torch.tensor([[0.0] * 6 + [norm * np.cos(yaw), norm * np.sin(yaw)]], dtype=torch.float64)
+    goal = torch.tensor([[0.0, 0.0, 0.5, np.cos(goal_yaw), np.sin(goal_yaw)]], dtype=torch.float64)
+    c, s = relative_goal(feat, goal, 2.0, yaw=True)[0, 6:].numpy()
+    want = (goal_yaw - yaw + np.pi) % (2 * np.pi) - np.pi
+    assert abs(np.angle(np.exp(1j * (np.arctan2(s, c) - want)))) < 1e-9
+    assert abs(np.hypot(c, s) - 1.0) < 1e-9

@@ -162,7 +162,7 @@ def test_a_warm_started_run_goes_on_from_the_other_runs_networks(data, tmp_path,
 @pytest.mark.parametrize("head", ["readout", "mlp"])
 def test_the_reward_fit_brings_the_heads_error_near_the_goal_down(head):
     """Latents that carry position and velocity exactly: what is left is the head's own error, near and far."""
-    vld = {"reward_head": head, "relative_goal": head == "readout"}
+    vld = {"reward_head": head, "relative_goal": head == "readout", "relative_yaw": head == "readout"}
     cfg = tiny(reward_iterations=800, reward_batch=256, model_lr=3e-3, vld=vld)
     rng = np.random.default_rng(0)
     n = 4000
