@@ -6,8 +6,10 @@ already in the folder's index are kept and not flown again.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import time
 import zlib
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -16,7 +18,7 @@ from tqdm import tqdm
 from harness.flight import fly, random_floor_start
 from harness.randomisation import RandomisationConfig, draw, nominal_inertia
 from learner.control import ControlLimits
-from learner.episode import read_index, save_episode
+from learner.episode import Episode, read_index, save_episode
 from learner.loop import LoopConfig
 from learner.onboard import HOVER_HEIGHT_M
 from learner.recorder import episode_from_flight
@@ -33,6 +35,37 @@ class CollectionSummary:
     wall_s: float
 
 
+@dataclass(frozen=True)
+class EpisodeJob:
+    """Everything one episode's flight depends on: it flies the same wherever and whenever it runs."""
+
+    name: str
+    index: int
+    config: str
+    controller: str
+    seed: int
+    prefix: str
+    episode_seconds: float
+    yaw_enabled: bool
+    randomisation: RandomisationConfig | None
+
+
+def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
+    """One recorded episode: a random floor start, a random goal and an airframe drawn from the job's seed."""
+    rng = np.random.default_rng([job.seed, zlib.crc32(job.prefix.encode()), job.index])
+    start = random_floor_start(rng, job.yaw_enabled)
+    goal = np.array([rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
+    flight_seed = int(rng.integers(2**31))
+    overrides = draw(job.randomisation, flight_seed, nominal_inertia()) if job.randomisation else None
+    loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=job.yaw_enabled))
+    flight = fly(job.controller, loop_config, start, goal, job.episode_seconds, seed=flight_seed, on_step=on_step,
+                 overrides=overrides)  # fmt: skip
+    meta = {"controller": job.controller, "fc": flight.fc_identity, "episode": job.index}
+    if overrides is not None:
+        meta["overrides"] = {k: v for k, v in asdict(overrides).items() if v is not None}
+    return episode_from_flight(job.name, flight.loop, flight.records, job.seed, job.yaw_enabled, meta)
+
+
 def collect(
     out,
     config: str,
@@ -43,15 +76,20 @@ def collect(
     yaw_enabled: bool = False,
     prefix: str | None = None,
     randomisation: RandomisationConfig | None = None,
+    workers: int = 1,
 ) -> CollectionSummary:
     """Fly and record `minutes` of `controller` into folder `out`; episode names are `<prefix>-e0000`....
-    With `randomisation`, each episode's airframe is drawn from its ranges (recorded in the episode's meta)."""
+    With `randomisation`, each episode's airframe is drawn from its ranges (recorded in the episode's meta).
+    With `workers` > 1 the episodes fly in that many processes, and come out the same as in one; this process
+    writes each one as it lands, so an interruption loses only the episodes in flight."""
     if not (math.isfinite(minutes) and 0 < minutes <= 600):
         raise ValueError(f"minutes={minutes!r} must be in (0, 600]")
     if not 5 <= episode_seconds <= 600:
         raise ValueError(f"episode_seconds={episode_seconds!r} must be in [5, 600]")
+    if workers < 1:
+        raise ValueError(f"workers={workers!r} must be at least 1")
     prefix = prefix or f"{config}-s{seed}"
-    loop_config = LoopConfig(config=config, limits=ControlLimits(yaw_enabled=yaw_enabled))
+    LoopConfig(config=config)  # an unknown configuration fails here, before any flight
     n_episodes = math.ceil(minutes * 60 / episode_seconds)
     existing = read_index(out)
     others = sorted({e["config"] for e in existing.values()} - {config})
@@ -59,33 +97,39 @@ def collect(
         raise ValueError(f"{out} holds episodes of configuration(s) {others}; a folder holds one configuration, "
                          f"so {config!r} needs another folder")  # fmt: skip
     t0 = time.perf_counter()
-    written, steps, rewards, degraded = 0, 0, [], 0
-    bar = tqdm(total=round(n_episodes * episode_seconds / STEP_S), desc=f"collect {prefix}", unit="step")
+    written, steps, degraded = 0, 0, 0
+    rewards: dict[str, float] = {}
+    steps_per_episode = round(episode_seconds / STEP_S)
+    bar = tqdm(total=n_episodes * steps_per_episode, desc=f"collect {prefix}", unit="step")
+    jobs = []
+    for i in range(n_episodes):
+        name = f"{prefix}-e{i:04d}"
+        if name in existing:
+            bar.update(steps_per_episode)
+        else:
+            jobs.append(EpisodeJob(name, i, config, controller, seed, prefix, episode_seconds, yaw_enabled,
+                                   randomisation))  # fmt: skip
 
     def progress(record, window) -> None:  # returning nothing: the flight goes on
         bar.update(1)
 
-    for i in range(n_episodes):
-        name = f"{prefix}-e{i:04d}"
-        if name in existing:
-            bar.update(round(episode_seconds / STEP_S))
-            continue
-        rng = np.random.default_rng([seed, zlib.crc32(prefix.encode()), i])
-        start = random_floor_start(rng, yaw_enabled)
-        goal = np.array([rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
-        flight_seed = int(rng.integers(2**31))
-        overrides = draw(randomisation, flight_seed, nominal_inertia()) if randomisation else None
-        flight = fly(controller, loop_config, start, goal, episode_seconds, seed=flight_seed, on_step=progress,
-                     overrides=overrides)  # fmt: skip
-        meta = {"controller": controller, "fc": flight.fc_identity, "episode": i}
-        if overrides is not None:
-            meta["overrides"] = {k: v for k, v in asdict(overrides).items() if v is not None}
-        ep = episode_from_flight(name, flight.loop, flight.records, seed, yaw_enabled, meta)
+    def landed(ep: Episode) -> None:
+        nonlocal written, steps, degraded
         save_episode(ep, out)
         written += 1
         steps += len(ep)
-        rewards.append(float(ep.reward.mean()))
+        rewards[ep.name] = float(ep.reward.mean())
         degraded += ep.meta["safe_mode_steps"] > 0
+
+    if workers == 1 or len(jobs) <= 1:
+        for job in jobs:
+            landed(fly_episode(job, progress))
+    else:
+        ctx = multiprocessing.get_context("spawn")  # JSBSim and sockets do not survive a fork well
+        with ctx.Pool(min(workers, len(jobs))) as pool:
+            for ep in pool.imap_unordered(fly_episode, jobs):
+                landed(ep)
+                bar.update(steps_per_episode)
     bar.close()
-    return CollectionSummary(written, len(read_index(out)), steps, float(np.mean(rewards)) if rewards else math.nan,
-                             degraded, time.perf_counter() - t0)  # fmt: skip
+    mean_reward = float(np.mean([rewards[k] for k in sorted(rewards)])) if rewards else math.nan  # in name order
+    return CollectionSummary(written, len(read_index(out)), steps, mean_reward, degraded, time.perf_counter() - t0)

@@ -62,3 +62,21 @@ def test_a_data_folder_never_mixes_configurations(tmp_path):
     collect(tmp_path, "mocapvel", 0.1, episode_seconds=6.0)
     with pytest.raises(ValueError, match=r"configuration\(s\) \['mocapvel'\]"):
         collect(tmp_path, "mocap", 0.1, episode_seconds=6.0)
+
+
+def test_episodes_flown_in_worker_processes_are_those_flown_in_one(tmp_path):
+    """Each episode's flight hangs on its job alone, so two processes record the same data, bit for bit; and a
+    collection resumed with workers flies only the missing episodes."""
+    collect(tmp_path / "one", "mocapvel", 0.3, episode_seconds=6.0, seed=4)
+    collect(tmp_path / "two", "mocapvel", 0.2, episode_seconds=6.0, seed=4, workers=2)
+    summary = collect(tmp_path / "two", "mocapvel", 0.3, episode_seconds=6.0, seed=4, workers=2)
+    assert (summary.written, summary.indexed) == (1, 3)
+    one, two = load_folder(tmp_path / "one"), load_folder(tmp_path / "two")
+    assert [e.name for e in one] == [e.name for e in two] and len(one) == 3
+    for a, b in zip(one, two, strict=True):
+        assert a.meta == b.meta
+        for key in ("t_s", "obs", "actions", "goal", "position", "velocity", "yaw", "reward"):
+            assert getattr(a, key).tobytes() == getattr(b, key).tobytes(), (a.name, key)
+        assert a.raw.keys() == b.raw.keys()
+        assert all(a.raw[k].tobytes() == b.raw[k].tobytes() for k in a.raw)
+    assert len({e.position.tobytes() for e in one}) == 3  # three different flights, not one thrice

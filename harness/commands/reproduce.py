@@ -116,7 +116,9 @@ def run(args: argparse.Namespace) -> int:
     yaw = args.yaw == "on"
 
     def collect_with(controller: str, minutes: float, prefix: str):
-        return lambda: collect(data, args.config, minutes, controller, args.seed, args.episode_seconds, yaw, prefix)
+        return lambda: collect(
+            data, args.config, minutes, controller, args.seed, args.episode_seconds, yaw, prefix, workers=args.workers
+        )
 
     stages.run("collect_pid", collect_with("explore", args.pid_minutes, "pid"))
     per_round = (args.total_minutes - args.pid_minutes) / max(args.rounds, 1)
