@@ -35,6 +35,8 @@ import tomllib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+import numpy as np
+
 from harness.cage import CageConfig
 from harness.faults import FaultSpec, FaultSpecError, parse_fault
 from learner.paths import data_dir
@@ -220,3 +222,33 @@ def _find_key(text: str, key: str) -> int:
         if re.match(r"^\s*" + re.escape(key) + r"\s*=", line):
             return i + 1
     return 1
+
+
+PAIR_EXTENT_M = 1.1  # random starts and markers: as far from the centre as the nine pairs of fly_to_marker go
+MARKER_HEIGHTS_M = (0.0, 0.3)  # on the floor or on the 0.3 m box, as there
+
+
+def random_pairs(like: Scenario, count: int, seed: int) -> str:
+    """A scenario file's text: the rules and settings of `like`, each setting with `count` start/goal pairs
+    drawn from `seed`, uniform within PAIR_EXTENT_M of the centre (and with yaw off a cardinal start yaw), for
+    flying a controller where nobody tuned it."""
+    if not 1 <= count <= 1000:
+        raise ValueError(f"count={count!r} must be 1..1000")
+    rng = np.random.default_rng(seed)
+    r = PAIR_EXTENT_M
+    lines = [f'name = "random_pairs_seed{seed}"', f"# {count} pairs per setting drawn by `flyhil pairs --seed {seed}`;"
+             f" rules and settings of {like.path.name}"]  # fmt: skip
+    lines += [f"{k} = {v!r}" for k, v in asdict(like.rules).items()]
+    for name, setting in like.settings.items():
+        lines += [
+            "",
+            f"[settings.{name}]",
+            f"yaw = {str(setting.yaw).lower()}",
+            f"goal_yaw_deg = {setting.goal_yaw_deg!r}",
+        ]
+        for _ in range(count):
+            start = [round(float(v), 2) for v in rng.uniform(-r, r, 2)]
+            marker = [round(float(v), 2) for v in rng.uniform(-r, r, 2)] + [float(rng.choice(MARKER_HEIGHTS_M))]
+            lines += ["", f"[[settings.{name}.pairs]]", f"start = {start}", f"marker = {marker}",
+                      f"start_yaw_deg = {90 * int(rng.integers(4))}"]  # fmt: skip
+    return "\n".join(lines) + "\n"

@@ -6,14 +6,18 @@ import csv
 import math
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from harness.cli import main
 from harness.evaluate import plan, run_all
 from harness.metrics import judge
-from harness.scenarios import Rules, ScenarioError, load_scenario
+from harness.scenarios import MARKER_HEIGHTS_M, PAIR_EXTENT_M, Rules, ScenarioError, load_scenario, random_pairs
 
 RULES = Rules()  # 30 cm, 15 deg, 3 s, 1 s, 25 s
 GOAL = np.array([0.0, 0.0, 1.0])
@@ -144,3 +148,32 @@ def test_evaluate_end_to_end_writes_the_report_with_every_figure(tmp_path):
         rrd = Path(r["recording"])
         assert rrd.is_file() and rrd.stat().st_size > 10_000
     assert "| MocapVel | 100% (1/1) |" in report
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 30))
+def test_random_pairs_make_a_valid_file_with_the_rules_of_the_one_they_are_like(seed, count):
+    like = load_scenario("scenarios/fly_to_marker.toml")
+    text = random_pairs(like, count, seed)
+    assert random_pairs(like, count, seed) == text  # the seed decides
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "pairs.toml"
+        path.write_text(text)
+        drawn = load_scenario(path)  # inside the cage, 0.2 m off the walls, cardinal yaws with yaw off
+    assert drawn.rules == like.rules and drawn.settings.keys() == like.settings.keys()
+    for name, setting in drawn.settings.items():
+        assert (setting.yaw, setting.goal_yaw_deg) == (like.settings[name].yaw, like.settings[name].goal_yaw_deg)
+        assert len(setting.pairs) == count
+        xy = np.array([(*p.start, *p.marker[:2]) for p in setting.pairs])
+        assert np.abs(xy).max() <= PAIR_EXTENT_M
+        assert {p.marker[2] for p in setting.pairs} <= set(MARKER_HEIGHTS_M)
+    assert random_pairs(like, count, seed + 1) != text
+
+
+def test_flyhil_pairs_writes_a_file_that_evaluate_reads(tmp_path):
+    out = tmp_path / "unseen.toml"
+    assert main(["pairs", "--count", "3", "--seed", "5", "--out", str(out)]) == 0
+    jobs = plan(load_scenario(out), ["yaw_off"], ["mocapvel"], "pid", 1, 0, None)
+    assert len(jobs) == 3
+    assert main(["pairs", "--count", "0", "--out", str(out)]) == 2  # a clear error, the file kept
+    assert len(load_scenario(out).settings["yaw_off"].pairs) == 3
