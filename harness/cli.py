@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as e:
+    except (ValueError, FileNotFoundError, ChildProcessError) as e:
         print(f"flyhil {args.command}: error: {e}", file=sys.stderr)
         return 2
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -80,3 +81,16 @@ def test_episodes_flown_in_worker_processes_are_those_flown_in_one(tmp_path):
         assert a.raw.keys() == b.raw.keys()
         assert all(a.raw[k].tobytes() == b.raw[k].tobytes() for k in a.raw)
     assert len({e.position.tobytes() for e in one}) == 3  # three different flights, not one thrice
+
+
+class DiesInFlight:
+    """A controller whose process dies as the flight starts, as a worker killed by the OOM killer would."""
+
+    def reset(self, goal) -> None:
+        os._exit(9)
+
+
+def test_a_worker_that_dies_stops_the_collection_with_a_clear_error_and_nothing_half_written(tmp_path):
+    with pytest.raises(ChildProcessError, match=r"a collection worker died.*running the collection again"):
+        collect(tmp_path, "mocapvel", 0.2, controller="test_reproduce:DiesInFlight", episode_seconds=6.0, workers=2)
+    assert not list(tmp_path.glob("*.npz")) and not (tmp_path / "index.json").exists()
