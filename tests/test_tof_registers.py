@@ -10,7 +10,7 @@ from tof_driver import UldStyleDriver
 
 from harness.i2c import EmulatedLines, I2CBus
 from harness.tof import TofModelConfig, TofRing
-from harness.tof.registers import decode_timeout_mclks, macro_period_us
+from harness.tof.registers import ULD_BUDGETS_MS, decode_timeout_mclks, macro_period_us
 
 QUIET = TofModelConfig(noise_floor_mm=0.0, noise_mm_per_m=0.0, offset_sigma_mm=0.0)
 
@@ -254,14 +254,19 @@ def test_timeouts_a_driver_computes_from_the_fast_oscillator_give_their_budget(b
     d.sensor_init()
     osc = d.rd16(0x0006)
     phase_us = (budget_ms * 1000 - 4528) / 2
-    words = []
+    words, phases = [], []
     for vcsel_reg, index in ((0x0F, 0x005E), (0x0D, 0x0061)):
         d.wr8(index + 2, vcsel_reg)  # RANGE_CONFIG__VCSEL_PERIOD_A/_B sit two bytes after their timeout
         mclks = round(phase_us / macro_period_us(vcsel_reg, osc))
-        d.wr16(index, encode_timeout(mclks))
-        words.append((decode_timeout_mclks(encode_timeout(mclks)), macro_period_us(vcsel_reg, osc)))
-    expected_s = (sum(m * p for m, p in words) + 4528) / 1e6
-    assert expected_s == pytest.approx(budget_ms / 1000, rel=0.01)  # encoding rounds a little
+        words.append(encode_timeout(mclks))
+        d.wr16(index, words[-1])
+        phases.append(decode_timeout_mclks(words[-1]) * macro_period_us(vcsel_reg, osc))
+    uld_ms = ULD_BUDGETS_MS["long"].get(tuple(words))
+    if uld_ms is None:
+        expected_s = (sum(phases) + 4528) / 1e6
+        assert expected_s == pytest.approx(budget_ms / 1000, rel=0.01)  # encoding rounds a little
+    else:  # 453 ms computes the ULD's 500 ms words, and those range for the ULD's budget (timing_budget_s)
+        expected_s = uld_ms / 1000
     d.wr8(0x0087, 0x10)
     t0 = bus.now_s
     t = d.wait_data_ready(poll_s=0.0002)
