@@ -6,18 +6,16 @@ already in the folder's index are kept and not flown again.
 from __future__ import annotations
 
 import math
-import multiprocessing
 import time
 import zlib
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 
 import numpy as np
 from tqdm import tqdm
 
 from harness.flight import fly, random_floor_start
+from harness.processes import in_processes
 from harness.randomisation import RandomisationConfig, draw, nominal_inertia
 from learner.control import ControlLimits
 from learner.episode import Episode, read_index, save_episode
@@ -127,19 +125,15 @@ def collect(
         for job in jobs:
             landed(fly_episode(job, progress))
     else:
-        # Spawned, as JSBSim and sockets do not survive a fork well. An executor, not a Pool: a worker killed
-        # mid-flight raises BrokenProcessPool here instead of leaving the collection waiting for ever.
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as pool:
-            try:
-                for done in as_completed([pool.submit(fly_episode, job) for job in jobs]):
-                    landed(done.result())
-                    bar.update(steps_per_episode)
-            except BrokenProcessPool as e:
-                raise ChildProcessError(
-                    f"a collection worker died ({e}); the {written} episode(s) that landed "
-                    f"are in {out}, and running the collection again flies the rest"
-                ) from e
+        try:
+            for _, ep in in_processes(fly_episode, jobs, workers):
+                landed(ep)
+                bar.update(steps_per_episode)
+        except ChildProcessError as e:
+            raise ChildProcessError(
+                f"{e}; the {written} episode(s) that landed are in {out}, and running the "
+                "collection again flies the rest"
+            ) from e
     bar.close()
     mean_reward = float(np.mean([rewards[k] for k in sorted(rewards)])) if rewards else math.nan  # in name order
     return CollectionSummary(written, len(read_index(out)), steps, mean_reward, degraded, time.perf_counter() - t0)

@@ -9,7 +9,6 @@ NaN fails its flight with the reason; the run goes on. Each flight also leaves a
 from __future__ import annotations
 
 import math
-import multiprocessing
 import traceback
 import zlib
 from dataclasses import asdict, dataclass, field, replace
@@ -20,6 +19,7 @@ from tqdm import tqdm
 
 from harness.flight import fly
 from harness.metrics import errors, judge
+from harness.processes import in_processes
 from harness.randomisation import draw, load_randomisation, nominal_inertia
 from harness.recording import FlightRecording
 from harness.scenarios import Scenario, load_scenario
@@ -182,9 +182,7 @@ def run_all(jobs: list[Job], workers: int) -> list[FlightResult]:
                 results[i] = run_job(job)
                 bar.update(1)
         else:
-            ctx = multiprocessing.get_context("spawn")  # JSBSim and sockets do not survive a fork well
-            with ctx.Pool(workers) as pool:
-                for i, res in enumerate(pool.imap(run_job, jobs)):
-                    results[i] = res
-                    bar.update(1)
+            for i, res in in_processes(run_job, jobs, workers):
+                results[i] = res
+                bar.update(1)
     return results

@@ -91,6 +91,6 @@ class DiesInFlight:
 
 
 def test_a_worker_that_dies_stops_the_collection_with_a_clear_error_and_nothing_half_written(tmp_path):
-    with pytest.raises(ChildProcessError, match=r"a collection worker died.*running the collection again"):
+    with pytest.raises(ChildProcessError, match=r"a worker process died.*running the collection again"):
         collect(tmp_path, "mocapvel", 0.2, controller="test_reproduce:DiesInFlight", episode_seconds=6.0, workers=2)
     assert not list(tmp_path.glob("*.npz")) and not (tmp_path / "index.json").exists()
