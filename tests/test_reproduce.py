@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from harness.collection import collect
-from learner.episode import load_folder
+from learner.episode import STEP_S, load_folder
 from learner.train import load_config
 
 ONE_PAIR = """
@@ -31,7 +31,8 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "harness.cli", "reproduce", "--out", str(out), "--pid-minutes", "0.4",
            "--total-minutes", "0.8", "--rounds", "1", "--iterations", "30", "--train-config", "tiny",
-           "--episode-seconds", "12", "--scenarios", str(scenario), "--workers", "1"]  # fmt: skip
+           "--episode-seconds", "12", "--policy-episode-seconds", "8", "--scenarios", str(scenario),
+           "--workers", "1"]  # fmt: skip
     first = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr[-2000:]
     episodes = load_folder(out / "data")
@@ -39,6 +40,11 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     assert names == {"pid", "policy1"}  # the learnt controller flew the second round
     policy = [e for e in episodes if e.name.startswith("policy1")]
     assert all(e.meta["controller"].endswith("train_r0/controller.pt") for e in policy)
+    # Each kind of episode as long as asked: 12 s of PID exploration, 8 s (one goal each) of the learnt policy.
+    for kind, seconds in (("pid", 12), ("policy1", 8)):
+        steps = int(seconds / STEP_S)
+        assert {len(e) for e in episodes if e.name.startswith(kind)} <= {steps, steps + 1}
+    assert len(policy) == 3  # 0.4 minutes in 8 s episodes
     # Model, then controller iterations; the second round goes on from the first's model for half as many
     # model iterations, and trains a fresh policy and critic for as many controller iterations (warm_agent).
     tiny = load_config("tiny")

@@ -42,7 +42,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--pid-minutes", type=float, default=10.0)
     p.add_argument("--total-minutes", type=float, default=30.0)
-    p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one recorded episode")
+    p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one PID exploration episode")
+    # A learnt controller's episode flies to one goal and hovers there. In 60 s episodes a round visited ten
+    # goals, and the drone hovered near the walls only where one of them happened to lie: there the readout
+    # of the model it trained read the position 12 to 26 cm towards the centre (the MocapVel row at 9cc723c).
+    p.add_argument("--policy-episode-seconds", type=float, default=20.0,
+                   help="length of one learnt-controller episode (one random goal each)")  # fmt: skip
     p.add_argument("--rounds", type=int, default=2, help="learnt-controller collection rounds after the first")
     p.add_argument("--iterations", type=int, help="model iterations of the first training (default: the preset's)")
     p.add_argument("--agent-iterations", type=int, help="controller iterations of the first training (the preset's)")
@@ -115,12 +120,12 @@ def run(args: argparse.Namespace) -> int:
     stages = Stages(out / "stages.json")
     yaw = args.yaw == "on"
 
-    def collect_with(controller: str, minutes: float, prefix: str):
+    def collect_with(controller: str, minutes: float, prefix: str, episode_seconds: float):
         return lambda: collect(
-            data, args.config, minutes, controller, args.seed, args.episode_seconds, yaw, prefix, workers=args.workers
+            data, args.config, minutes, controller, args.seed, episode_seconds, yaw, prefix, workers=args.workers
         )
 
-    stages.run("collect_pid", collect_with("explore", args.pid_minutes, "pid"))
+    stages.run("collect_pid", collect_with("explore", args.pid_minutes, "pid", args.episode_seconds))
     per_round = (args.total_minutes - args.pid_minutes) / max(args.rounds, 1)
     controller = None
     for r in range(args.rounds + 1):
@@ -132,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
         )
         controller = run_dir / "controller.pt"
         if r < args.rounds and per_round > 0:
-            stages.run(f"collect_r{r + 1}", collect_with(str(controller), per_round, f"policy{r + 1}"))
+            rollout = collect_with(str(controller), per_round, f"policy{r + 1}", args.policy_episode_seconds)
+            stages.run(f"collect_r{r + 1}", rollout)
     model = out / "models" / f"{args.config}-yaw-{args.yaw}.pt"
     publish(controller, model, data, "flyhil " + shlex.join(sys.argv[1:]))
 
