@@ -220,7 +220,8 @@ def test_configs_are_typed_and_a_typo_is_an_error(tmp_path):
     (tmp_path / "c.toml").write_text('preset = "mocap"\nseed = 3\n[agent]\nhorizon = 5\n')
     cfg = load_config(str(tmp_path / "c.toml"))
     assert cfg.seed == 3 and cfg.agent.horizon == 5 and cfg.vld.init_encoder == "rnn"
-    assert cfg.agent.gamma == 0.95 and cfg.model_batch == 64 and cfg.agent.batch == 128  # the paper's table
+    assert cfg.model_batch == 64 and cfg.agent.batch == 128  # the paper's table
+    assert train_mod.TrainConfig().agent.gamma == 0.95 and cfg.agent.gamma == 0.9  # the paper's; the harness's
     (tmp_path / "bad.toml").write_text("[agent]\nhorizn = 5\n")
     with pytest.raises(ValueError, match=r"unknown key.*horizn"):
         load_config(str(tmp_path / "bad.toml"))
