@@ -45,8 +45,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one PID exploration episode")
     # A learnt controller's episode flies to one goal and hovers there: in 60 s episodes a round visits ten
     # goals, and the drone hovers near the walls only where one of them happens to lie. There the readout of
-    # the MocapVel row's model (at 9cc723c) read the position 12 to 26 cm towards the centre. Shorter
-    # episodes visit more goals in the same minutes; the committed rows ran with 60 s.
+    # the committed MocapVel controller (models/mocapvel-yaw-off.pt) read the position 12 to 30 cm towards the
+    # centre. Shorter episodes visit more goals in the same minutes; the committed rows ran with 60 s.
     p.add_argument("--policy-episode-seconds", type=float, default=60.0,
                    help="length of one learnt-controller episode (one random goal each)")  # fmt: skip
     p.add_argument("--rounds", type=int, default=2, help="learnt-controller collection rounds after the first")
