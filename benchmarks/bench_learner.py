@@ -5,7 +5,8 @@ Prints one figure per line, each followed by a baseline measured in the same run
                           baseline: one 2-layer 128-wide MLP forward at batch 1, the framework's per-call floor
   model_iters_per_s       model updates (ELBO + reward, backprop through 40 steps, Adam) at batch 64;
                           baseline: a deterministic GRU of the same width trained on the same windows
-  controller_iters_per_s  actor + critic updates (filter pass, 10 imagined steps, both optimisers) at batch 128;
+  controller_iters_per_s  actor + critic updates (filter pass, the preset's 25 imagined steps, both optimisers) at
+                          batch 128;
                           baseline: the same with a 1-step horizon
 
     python benchmarks/bench_learner.py [--repeats N]
@@ -27,7 +28,7 @@ from learner.data import ACT_DIM, GOAL_DIM, Windows
 from learner.mbac import Policy, Value, actor_gradients, agent_losses, polyak
 from learner.synthetic import flight, flights
 from learner.train import imagination_starts, load_config
-from learner.vld import VLD, mlp, model_loss
+from learner.vld import VLD, mlp, model_loss, relative_goal_dim
 
 
 def per_second(fn, repeats: int) -> float:
@@ -40,7 +41,8 @@ def per_second(fn, repeats: int) -> float:
 
 def onboard_ms(model: VLD, policy: Policy, data, obs_slices, steps: int = 500) -> tuple[float, float]:
     torch.set_num_threads(1)
-    ctrl = LearntController(model.filter, policy, data, obs_slices)
+    readout = model.reward if model.cfg.relative_goal else None  # onboard as saved by `flyhil train`
+    ctrl = LearntController(model.filter, policy, data, obs_slices, readout=readout)
     ep = flight("bench", steps=steps + 10)
     committed = np.zeros((2, 8, 4), np.float32)
     times = []
@@ -63,8 +65,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=10)
     args = ap.parse_args()
-    threads = torch.get_num_threads()
     cfg = load_config("mocapvel")
+    threads = cfg.threads  # as `flyhil train` runs: one thread was the faster for these small networks
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     eps = flights(4, steps=400)
@@ -72,7 +74,8 @@ def main() -> None:
     obs_dim = windows.x[0].shape[1]
     model = VLD(cfg.vld, obs_dim, ACT_DIM, GOAL_DIM)
     state_dim = cfg.vld.z_dim + cfg.vld.s_dim
-    policy, value = Policy(state_dim, GOAL_DIM, cfg.agent), Value(state_dim, GOAL_DIM, cfg.agent)
+    goal_dim = GOAL_DIM + relative_goal_dim(cfg.vld)  # the preset's policy also sees the relative goal
+    policy, value = Policy(state_dim, goal_dim, cfg.agent), Value(state_dim, goal_dim, cfg.agent)
     target = copy.deepcopy(value).requires_grad_(False)
 
     step_ms, floor_ms = onboard_ms(model, policy, cfg.data, eps[0].obs_slices)

@@ -126,10 +126,11 @@ def imagine(
     rewards, kl = [], 0.0
     flt: Filter = model.filter
     for _ in range(horizon):
-        mean, std = policy.distribution(torch.cat([z, s], -1), committed, model.goal_inputs(z, goal))
+        feat = model.readout(z)
+        mean, std = policy.distribution(torch.cat([z, s], -1), committed, model.goal_inputs(z, goal, feat))
         a_next = policy.squash(mean + std * torch.randn_like(mean))
         kl = kl + kl_normal(mean, std**2, torch.zeros_like(mean), torch.ones_like(std)).mean() / horizon
-        rewards.append(model.reward_mean(z, committed[:, 1].flatten(1), goal))
+        rewards.append(model.reward_mean(z, committed[:, 1].flatten(1), goal, feat))
         u = committed[:, 1 - action_delay].flatten(1)  # the control that drives z_t -> z_{t+1}
         z, s = flt.prior_step(z, s, u)
         committed = torch.stack([committed[:, 1], a_next], 1)

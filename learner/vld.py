@@ -282,17 +282,26 @@ class VLD(nn.Module):
         mean, var = self.reward(torch.cat([z, a, goal], dim=-1))
         return -torch.nn.functional.softplus(mean.squeeze(-1)), var.squeeze(-1)
 
-    def reward_mean(self, z: Tensor, a: Tensor, goal: Tensor) -> Tensor:
-        """The reward either head predicts; the readout's is the formula's, <= 0 by construction."""
+    def readout(self, z: Tensor) -> Tensor | None:
+        """The readout head's truth features of z (None for the "mlp" head). An imagined step needs them for
+        both its reward and its goal inputs: computed once and passed to both, the controller phase runs
+        faster (the readout is 6 of each step's 13 small layers)."""
+        return self.reward(z) if self.cfg.reward_head == "readout" else None
+
+    def reward_mean(self, z: Tensor, a: Tensor, goal: Tensor, feat: Tensor | None = None) -> Tensor:
+        """The reward either head predicts; the readout's is the formula's, <= 0 by construction. `feat`:
+        `readout(z)`, where the caller has it."""
         if self.cfg.reward_head == "readout":
-            return readout_reward(self.reward(z), a, goal, *self.reward_terms)
+            return readout_reward(self.reward(z) if feat is None else feat, a, goal, *self.reward_terms)
         return self.reward_dist(z, a, goal)[0]
 
-    def goal_inputs(self, z: Tensor, goal: Tensor) -> Tensor:
-        """What the policy and the value see of the goal in state z."""
+    def goal_inputs(self, z: Tensor, goal: Tensor, feat: Tensor | None = None) -> Tensor:
+        """What the policy and the value see of the goal in state z. `feat`: `readout(z)`, where the caller
+        has it."""
         if not self.cfg.relative_goal:
             return goal
-        return torch.cat([goal, relative_goal(self.reward(z), goal, self.reward_terms[0], self.cfg.relative_yaw)], -1)
+        feat = self.reward(z) if feat is None else feat
+        return torch.cat([goal, relative_goal(feat, goal, self.reward_terms[0], self.cfg.relative_yaw)], -1)
 
 
 TRUTH_FEATURES = 8  # position (3), velocity (3), cos and sin of yaw
