@@ -446,7 +446,7 @@ def fit_reward(
     for i in range(cfg.reward_iterations):
         if model.cfg.reward_head == "readout":  # the truth needs no relabelled goals
             idx = torch.from_numpy(rng.integers(0, len(pool["z"]), cfg.reward_batch)).to(pool["z"].device)
-            loss = readout_loss(model, pool["z"][idx], pool["truth"][idx]).mean()
+            loss = readout_loss(model.reward(pool["z"][idx]), pool["truth"][idx]).mean()
         else:
             z, a, g, r = batch(cfg.reward_batch, near=bool(i % 2))
             loss = gaussian_nll(r, *model.reward_dist(z, a, g)).mean()

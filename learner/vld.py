@@ -348,11 +348,11 @@ def readout_reward(feat: Tensor, a: Tensor, goal: Tensor, goal_scale: float, rew
     return r * reward_scale
 
 
-def readout_loss(model: VLD, z: Tensor, truth: Tensor) -> Tensor:
-    """Squared error of the readout against the truth features, summed over them: (...,). A plain squared
-    error: the Gaussian NLL let the head shrink its variance on the training flights and read held-out ones
-    worse (6.4 against 5.1 cm near the centre, 19 against 14 cm within 0.5 m of the walls)."""
-    return (model.reward(z) - truth_features(truth)).pow(2).sum(-1)
+def readout_loss(feat: Tensor, truth: Tensor) -> Tensor:
+    """Squared error of the readout's features (`VLD.readout`) against the truth's, summed over them: (...,).
+    A plain squared error: the Gaussian NLL let the head shrink its variance on the training flights and read
+    held-out ones worse (6.4 against 5.1 cm near the centre, 19 against 14 cm within 0.5 m of the walls)."""
+    return (feat - truth_features(truth)).pow(2).sum(-1)
 
 
 def model_loss(
@@ -373,8 +373,9 @@ def model_loss(
     }
     z = out["z"].detach()
     if model.cfg.reward_head == "readout":
-        r_mean = model.reward_mean(z, batch["a"], batch["goal"])
-        per_window["reward"] = readout_loss(model, z, batch["truth"]).sum(1)
+        feat = model.reward(z)
+        r_mean = model.reward_mean(z, batch["a"], batch["goal"], feat)
+        per_window["reward"] = readout_loss(feat, batch["truth"]).sum(1)
     else:
         r_mean, r_var = model.reward_dist(z, batch["a"], batch["goal"])
         per_window["reward"] = gaussian_nll(batch["r"], r_mean, r_var).sum(1)
