@@ -45,9 +45,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one PID exploration episode")
     # A learnt controller's episode flies to one goal and hovers there: in 60 s episodes a round visits ten
     # goals, and the drone hovers near the walls only where one of them happens to lie. There the readout of
-    # the committed MocapVel controller (models/mocapvel-yaw-off.pt) read the position 12 to 30 cm towards the
-    # centre. Shorter episodes visit more goals in the same minutes; the committed rows ran with 60 s.
-    p.add_argument("--policy-episode-seconds", type=float, default=60.0,
+    # the MocapVel controller trained that way read the position 12 to 30 cm towards the centre. Two MocapVel
+    # pipelines that shared their PID data and round 0 flew the nine pairs 9/9, 8.4 cm with 20 s episodes and
+    # 8/9, 14.3 cm with 60 s (README, "Results so far").
+    p.add_argument("--policy-episode-seconds", type=float, default=20.0,
                    help="length of one learnt-controller episode (one random goal each)")  # fmt: skip
     p.add_argument("--rounds", type=int, default=2, help="learnt-controller collection rounds after the first")
     p.add_argument("--iterations", type=int, help="model iterations of the first training (default: the preset's)")
