@@ -116,10 +116,9 @@ IMU = ["imu_attitude", "imu_acc", "battery"]
 # 25 steps at 0.95 and 0.07 at 0.9, and near the goal the critic's error (RMSE about 0.9 on returns near -8.5)
 # is larger than the reward differences that place the drone in the last 10 cm. Trained at 0.95, the MocapVel
 # controller committed until 20f289c settled 12 cm off the centre goal with its readout right to 2 cm. Its
-# controller phase,
-# rerun on its model with 20 minutes of new flights, flew the nine pairs 9/9, 9.6 cm at 0.9 against 9/9,
-# 12.8 cm at 0.95 (same data and seed), and twelve drawn pairs 9.7 against 11.8 cm. At the four pairs where
-# its readout was right to 4 cm it settled 6, 4, 8 and 5 cm off at 0.9, against 10, 7, 15 and 9 cm.
+# controller phase, rerun on its model with 20 minutes of new flights, flew the nine pairs 9/9, 9.6 cm at 0.9
+# against 9/9, 12.8 cm at 0.95 (same data and seed), and twelve drawn pairs 9.7 against 11.8 cm. At the four
+# pairs where its readout was right to 4 cm it settled 6, 4, 8 and 5 cm off at 0.9, against 10, 7, 15 and 9 cm.
 HARNESS_LEARNER: dict[str, Any] = {
     "vld": {"reward_head": "readout", "relative_goal": True, "relative_yaw": True},
     "agent": {"near_goal_fraction": 0.5, "gamma": 0.9},
