@@ -25,6 +25,7 @@ from harness.recording import FlightRecording
 from harness.scenarios import Scenario, load_scenario
 from harness.sim import Start
 from learner.control import ControlLimits
+from learner.controller import TrimConfig
 from learner.loop import LoopConfig
 
 FAILSAFE_S = 1.5  # after the onboard loop gives up, long enough for Betaflight's failsafe to disarm
@@ -43,6 +44,7 @@ class Job:
     record_dir: str | None = None
     fault_case: int = -1  # index into the scenario's fault_cases; -1 flies without faults
     randomise: str | None = None  # a domain-randomisation TOML: the airframe is drawn per flight from the seed
+    trim: str = "auto"  # a learnt controller's goal trim source (learner.controller.TrimConfig)
 
 
 @dataclass
@@ -93,7 +95,8 @@ def run_job(job: Job) -> FlightResult:
     result = FlightResult(job.setting, job.config, job.controller, pair.index, job.repeat, job.seed)
     if case is not None:
         result.fault, result.level = case.label, case.level
-    loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=setting.yaw))
+    loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=setting.yaw),
+                             trim=TrimConfig(source=job.trim))  # fmt: skip
     truth: list[tuple[float, tuple, float, float]] = []
     name = f"{job.setting}-{job.config}-pair{pair.index}-r{job.repeat}" + (
         f"-{Path(job.scenario).stem}{job.fault_case}" if case is not None else "")  # fmt: skip

@@ -70,7 +70,8 @@ def fly(
     clock = LockstepClock(world)
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    loop.controller = injector.wrap_controller(make_controller(controller, loop.buffers, loop_config.limits, seed))
+    loop.controller = injector.wrap_controller(make_controller(controller, loop.buffers, loop_config.limits, seed,
+                                                                 loop_config.trim))  # fmt: skip
     try:
         identity, records = loop.mission(seconds, goal, on_step=on_step, land=land)
     except FlightError:

@@ -22,6 +22,7 @@ from harness.evaluate import FlightResult
 from harness.scenarios import Scenario
 from harness.tof.model import Scene, TofModelConfig
 from learner.control import ControlLimits
+from learner.controller import TrimConfig
 from learner.devices import layout_path
 from learner.onboard import make_controller
 from learner.preprocess import Preprocessor
@@ -135,7 +136,8 @@ def probe_commands(controller: str, config: str, goal: np.ndarray, xs: np.ndarra
             if lidar:
                 ranges = [scene.cast(np.array([x, y, z]) + rot @ m, (rot @ d)[None, :])[0][0]
                           for m, d in zip(mounts, boresights, strict=True)]  # fmt: skip
-            ctrl = make_controller(controller, buffers, ControlLimits(), seed=0)
+            # The policy's own map: a goal trim would integrate over the settling steps.
+            ctrl = make_controller(controller, buffers, ControlLimits(), seed=0, trim=TrimConfig(source="off"))
             ctrl.reset(goal)
             committed = np.zeros((2, 8, 4))
             for k in range(steps):
@@ -184,7 +186,7 @@ def quiver(controller: str, config: str, goal: np.ndarray, path: Path) -> None:
 
 
 def write_report(out: Path, results: list[FlightResult], scenario: Scenario, settings: list[str], configs: list[str],
-                 controller: str, command: str, wall_s: float) -> Path:  # fmt: skip
+                 controller: str, command: str, wall_s: float, trim: str = "auto") -> Path:  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     write_csv(results, out / "results.csv")
     error_over_time(results, settings, configs, out / "error_over_time.png", scenario.rules.time_limit_s)
@@ -203,7 +205,8 @@ def write_report(out: Path, results: list[FlightResult], scenario: Scenario, set
         f"final error over the {r.final_error_s:.0f} s after; time limit {r.time_limit_s:.0f} s. Judged on the sim's "
         "ground truth every 72 ms.",
         "",
-        f"Command: `{command}` ({wall_s:.0f} s wall time).",
+        f"Command: `{command}` ({wall_s:.0f} s wall time)."
+        + ("" if controller in ("pid", "explore") else f" Goal trim: `{trim}` (`--trim off`: the policy alone)."),
         "",
         table(results, settings, configs),
         "![error over time](error_over_time.png)",

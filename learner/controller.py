@@ -12,6 +12,13 @@ value network. Its first state comes from the encoder over the first `init_windo
 filter steps over that window; until the window is full it returns zeros (level attitude, throttle 0, which
 Betaflight's angle mode roughly holds in a hover). It runs on the CPU with state means, and with the policy's
 mean action unless `sample` is set (then seeded, so a run is reproducible).
+
+The goal trim (TrimConfig) is integral action around the policy, and not the paper's: the policy is a
+static map from state and goal to action, so the few centimetres by which its model is wrong show as a steady
+offset at the goal, which it has no state to integrate away. Near the goal, while the drone hovers nearly still,
+the trim integrates the offset between a position (the measured mocap position, or the filter's readout) and
+the goal, and moves the goal the policy is given against it. `source = "off"` flies the policy alone, as the
+paper did.
 """
 
 from __future__ import annotations
@@ -27,6 +34,8 @@ from learner.config import from_dict
 from learner.data import ACT_DIM, GOAL_DIM, DataConfig, goal_features, obs_columns
 from learner.episode import CHANNELS, SUB_ACTIONS, atomic_write
 from learner.mbac import AgentConfig, Policy
+from learner.preprocess import mocap_position
+from learner.streams import STEP_S
 from learner.vld import TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal, relative_goal_dim
 
 CHECKPOINT_KIND = "flyhil-controller-v1"
@@ -42,6 +51,26 @@ class Controller(Protocol):
         """obs_step (D,): obs[t] as recorded; committed (2, 8, 4): (actions[t-1], actions[t]); goal (7,).
         Returns actions[t+1], (8, 4) in [-1, 1], channels (roll, pitch, yaw, throttle)."""
         ...
+
+
+TRIM_SOURCES = ("auto", "mocap", "readout", "off")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrimConfig:
+    """[loop.trim]: the goal trim of the learnt controller (see the module's docstring)."""
+
+    source: str = "auto"  # "mocap" | "readout" | "off"; "auto": mocap where the configuration sees it, else readout
+    gain_per_s: float = 1.0  # trim per second per metre of offset: a time constant of about a second
+    radius_m: float = 0.3  # integrates only this close to the goal, so the approach winds nothing up
+    still_mps: float = 0.1  # and only this slow: a steady offset, not a swing that the integral would feed
+    limit_m: float = 0.2  # per axis
+
+    def __post_init__(self) -> None:
+        if self.source not in TRIM_SOURCES:
+            raise ValueError(f"trim source={self.source!r}: one of {TRIM_SOURCES}")
+        if not all(v >= 0 for v in (self.gain_per_s, self.radius_m, self.still_mps, self.limit_m)):
+            raise ValueError(f"trim gain_per_s, radius_m, still_mps and limit_m must be >= 0: {self}")
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
@@ -87,11 +116,21 @@ class LearntController:
         sample: bool = False,
         seed: int = 0,
         readout: torch.nn.Module | None = None,
+        trim: TrimConfig | None = None,
     ):
         self.filter, self.policy = filt.eval(), policy.eval()
         self.readout = readout.eval() if readout is not None else None
         self.data, self.sample, self.seed = data, sample, seed
         self.obs_slices = obs_slices
+        trim = trim or TrimConfig()
+        source = trim.source
+        if source == "auto":
+            source = "mocap" if "mocap_pose" in data.streams else "readout" if readout is not None else "off"
+        if source == "mocap" and "mocap_pose" not in data.streams:
+            raise ValueError(f"trim source 'mocap': this controller's configuration sees no mocap ({data.streams})")
+        if source == "readout" and readout is None:
+            raise ValueError("trim source 'readout': this controller has no readout (its model has no relative_goal)")
+        self.trim_cfg, self.trim_source = trim, source
         self.columns = obs_columns(obs_slices, data.streams)
         self.obs_width = max(stop for _, stop in obs_slices.values())
         self.reset(np.array([0, 0, 1, 1, 0, 0, 0], np.float32))
@@ -103,6 +142,8 @@ class LearntController:
         self.z: torch.Tensor | None = None
         self.s: torch.Tensor | None = None
         self.older: np.ndarray | None = None  # committed[0] of the previous call: actions[t-2]
+        self.trim, self.trim_goal = np.zeros(3), np.asarray(goal, np.float64).copy()
+        self.last_position = np.full(3, np.nan)  # the trim's position one step ago
 
     @torch.no_grad()
     def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -130,9 +171,11 @@ class LearntController:
             )
             self.z, self.s = step["z"], step["s"]
             self.older = committed[0]
+        feat = self.readout(self.z) if self.readout is not None else None
+        goal = self._trimmed(goal, obs_step, feat)
         g = torch.from_numpy(goal_features(goal.astype(np.float32), self.data.goal_scale))[None]
-        if self.readout is not None:
-            rel = relative_goal(self.readout(self.z), g, self.data.goal_scale, self.filter.cfg.relative_yaw)
+        if feat is not None:
+            rel = relative_goal(feat, g, self.data.goal_scale, self.filter.cfg.relative_yaw)
             g = torch.cat([g, rel], -1)
         out = self.policy(
             torch.cat([self.z, self.s], -1),
@@ -142,6 +185,24 @@ class LearntController:
             deterministic=not self.sample,
         )
         return out[0].clamp(-1.0, 1.0).numpy()
+
+    def _trimmed(self, goal: np.ndarray, obs_step: np.ndarray, feat: torch.Tensor | None) -> np.ndarray:
+        """The goal moved against the integrated offset; a new goal starts a new trim."""
+        if self.trim_source == "off":
+            return goal
+        if not np.array_equal(goal, self.trim_goal):
+            self.trim, self.trim_goal = np.zeros(3), goal.astype(np.float64)
+        if self.trim_source == "mocap":
+            position = mocap_position(obs_step[slice(*self.obs_slices["mocap_pose"])])
+        else:
+            position = feat[0, :3].numpy().astype(np.float64)
+        offset, speed = position - goal[:3], np.linalg.norm(position - self.last_position) / STEP_S
+        self.last_position = position
+        cfg = self.trim_cfg
+        # NaN (a mocap dropout, or the step after one) compares false: the trim holds.
+        if np.linalg.norm(offset) <= cfg.radius_m and speed <= cfg.still_mps:
+            self.trim = np.clip(self.trim + cfg.gain_per_s * STEP_S * offset, -cfg.limit_m, cfg.limit_m)
+        return np.concatenate([goal[:3] - self.trim, goal[3:]])
 
     def _initialise(self) -> None:
         """Initial state from the window, then filter steps through it (the paper's onboard start)."""
@@ -153,7 +214,8 @@ class LearntController:
         self.window_obs, self.window_acts = [], []
 
 
-def load_controller(path: str | Path, sample: bool = False, seed: int = 0) -> LearntController:
+def load_controller(path: str | Path, sample: bool = False, seed: int = 0, trim: TrimConfig | None = None
+                    ) -> LearntController:  # fmt: skip
     """The onboard controller from a checkpoint written by `flyhil train` (controller.pt)."""
     ckpt = torch.load(Path(path), map_location="cpu", weights_only=True)
     if ckpt.get("kind") != CHECKPOINT_KIND:
@@ -170,4 +232,4 @@ def load_controller(path: str | Path, sample: bool = False, seed: int = 0) -> Le
         readout.load_state_dict(ckpt["readout"])
     policy = Policy(vld_cfg.z_dim + vld_cfg.s_dim, GOAL_DIM + relative_goal_dim(vld_cfg), agent_cfg)
     policy.load_state_dict(ckpt["policy"])
-    return LearntController(filt, policy, data_cfg, obs_slices, sample, seed, readout)
+    return LearntController(filt, policy, data_cfg, obs_slices, sample, seed, readout, trim)

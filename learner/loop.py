@@ -30,7 +30,7 @@ import numpy as np
 
 from learner.clock import Clock
 from learner.control import CommandShaper, ControlLimits
-from learner.controller import Controller
+from learner.controller import Controller, TrimConfig
 from learner.devices import Devices
 from learner.drivers.msp_client import (
     MspClient,
@@ -56,6 +56,7 @@ class LoopConfig:
 
     config: str = "mocapvel"  # the drone configuration: which streams the model sees
     limits: ControlLimits = field(default_factory=ControlLimits)
+    trim: TrimConfig = field(default_factory=TrimConfig)  # a learnt controller's goal trim
     fly_after: int = 1  # intervals between choosing an interval's actions and flying them (not the model's
     # data.action_delay, which says which recorded action drives a transition)
     tof: bool | None = None  # read the ToF ring; None: when the configuration uses the LiDAR

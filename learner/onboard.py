@@ -20,6 +20,7 @@ import numpy as np
 
 from learner.clock import WallClock
 from learner.control import ControlLimits
+from learner.controller import TRIM_SOURCES, TrimConfig
 from learner.devices import load_device_config, open_devices
 from learner.loop import FlightError, LoopConfig, OnboardLoop
 from learner.pid import ExplorationConfig, PidController
@@ -28,11 +29,12 @@ from learner.streams import CONFIGS
 HOVER_HEIGHT_M = 1.0  # the goal is this far above the marker (the scenarios' hover_height_m)
 
 
-def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int):
+def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int, trim: TrimConfig | None = None):
     """The controller for the loop's slot (learner.controller.Controller), from its spec:
     'pid' (fly to the goal), 'explore' (the PID chasing random targets), 'package.module:Class' (any class
     with the Controller methods, built without arguments) or the path of a learnt controller's checkpoint.
-    The PID reads the loop's stream `buffers`; every other controller sees only what the loop hands it."""
+    The PID reads the loop's stream `buffers`; every other controller sees only what the loop hands it.
+    `trim`: a learnt controller's goal trim (learner.controller.TrimConfig; by default its defaults)."""
     if spec in ("pid", "explore"):
         exploration = ExplorationConfig() if spec == "explore" else None
         return PidController(buffers, limits=limits, explore=exploration, seed=seed)
@@ -41,7 +43,7 @@ def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int):
         return getattr(importlib.import_module(module), name)()
     from learner.controller import load_controller
 
-    return load_controller(spec, seed=seed)
+    return load_controller(spec, seed=seed, trim=trim)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,12 +57,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="the goal marker; the drone hovers 1 m above it")  # fmt: skip
     ap.add_argument("--yaw", choices=("off", "on"), default="off")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--trim", choices=TRIM_SOURCES, default="auto", help="a learnt controller's goal trim")
     args = ap.parse_args(argv)
-    loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"))
+    loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"),
+                             trim=TrimConfig(source=args.trim))  # fmt: skip
     devices = open_devices(load_device_config(args.devices), tof=loop_config.uses_tof)
     clock = WallClock()
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    loop.controller = make_controller(args.controller, loop.buffers, loop_config.limits, args.seed)
+    loop.controller = make_controller(args.controller, loop.buffers, loop_config.limits, args.seed, loop_config.trim)
     goal = np.array([*args.goal[:2], args.goal[2] + HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
     try:
         identity, records = loop.mission(args.seconds, goal)

@@ -34,11 +34,26 @@ LIMITS = {
     "position_z_m": (0.0, 2.4),
     "velocity_mps": (-4.0, 4.0),
 }
+_XY, _Z = LIMITS["position_xy_m"], LIMITS["position_z_m"]
+POSITION_LIMITS = (np.array([_XY[0], _XY[0], _Z[0]]), np.array([_XY[1], _XY[1], _Z[1]]))  # (low, high) of x, y, z
+POSE_FEATURES = 9  # per mocap sample in the observation: heading-frame position (3), rotation_6d (6)
 WMA_WEIGHTS = np.array([1.0, 2.0, 3.0, 4.0, 5.0]) / 15.0  # oldest .. newest
 
 
 def normalise(x: np.ndarray, lo, hi) -> np.ndarray:
     return np.clip(2.0 * (np.asarray(x, dtype=np.float64) - lo) / (np.asarray(hi) - lo) - 1.0, -1.0, 1.0)
+
+
+def mocap_position(pose_columns: np.ndarray) -> np.ndarray:
+    """The cage-frame position (3,) of the newest sample in an observation's mocap_pose columns: the
+    preprocessor's mapping undone, for what onboard needs the measured position itself (clipped, as the
+    observation is, at POSITION_LIMITS)."""
+    newest = np.asarray(pose_columns, dtype=np.float64)[-POSE_FEATURES:]
+    lo, hi = POSITION_LIMITS
+    x, y, z = lo + (newest[:3] + 1.0) / 2.0 * (hi - lo)
+    yaw = math.atan2(newest[4], newest[3])  # the rotation's first column: r[1, 0], r[0, 0]
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([c * x - s * y, s * x + c * y, z])
 
 
 def _unit_components(q: np.ndarray) -> np.ndarray:
@@ -162,10 +177,8 @@ class Preprocessor:
         if "mocap_pose" in s:
             pose = s["mocap_pose"]
             yaw = yaw_of(pose[:, 3:])
-            p = to_heading_frame(pose[:, :3], yaw)
-            lo = np.array([LIMITS["position_xy_m"][0]] * 2 + [LIMITS["position_z_m"][0]])
-            hi = np.array([LIMITS["position_xy_m"][1]] * 2 + [LIMITS["position_z_m"][1]])
-            parts.append(("mocap_pose", np.concatenate([normalise(p, lo, hi), rotation_6d(pose[:, 3:])], axis=1)))
+            p = normalise(to_heading_frame(pose[:, :3], yaw), *POSITION_LIMITS)
+            parts.append(("mocap_pose", np.concatenate([p, rotation_6d(pose[:, 3:])], axis=1)))
             if "mocap_velocity" in s:
                 v = to_heading_frame(s["mocap_velocity"], yaw)
                 parts.append(("mocap_velocity", normalise(v, *LIMITS["velocity_mps"])))

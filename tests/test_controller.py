@@ -1,5 +1,5 @@
 """The onboard controller: the interface's timing, agreement with the training filter for both action delays,
-the checkpoint round trip, what the checkpoint holds, and wild inputs."""
+the checkpoint round trip, what the checkpoint holds, wild inputs, and the goal trim's integral law."""
 
 from __future__ import annotations
 
@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from learner.controller import Controller, LearntController, load_controller, save_controller
+from learner.controller import Controller, LearntController, TrimConfig, load_controller, save_controller
 from learner.data import ACT_DIM, GOAL_DIM, DataConfig, obs_columns
 from learner.mbac import AgentConfig, Policy
+from learner.preprocess import POSITION_LIMITS, mocap_position, normalise, rotation_6d, to_heading_frame
+from learner.streams import STEP_S
 from learner.synthetic import flight
 from learner.vld import Filter, VLDConfig
 
@@ -96,3 +98,98 @@ def test_wild_inputs_give_finite_actions_in_range_and_bad_shapes_are_refused():
         ctrl.act(np.zeros(5, np.float32), np.zeros((2, 8, 4), np.float32), np.zeros(7, np.float32))
     with pytest.raises(ValueError, match="committed"):
         ctrl.act(np.zeros(17, np.float32), np.zeros((8, 4), np.float32), np.zeros(7, np.float32))
+
+
+# The recorded layout of the mocapvel streams, eight samples of each per step (learner.preprocess).
+SLICES = {"mocap_pose": (0, 72), "mocap_velocity": (72, 96), "imu_attitude": (96, 120), "imu_acc": (120, 144),
+          "battery": (144, 145)}  # fmt: skip
+GOAL = np.array([0.5, -0.4, 1.2, 1.0, 0.0, 0.0, 0.0])
+
+
+def trimmed(trim: TrimConfig) -> LearntController:
+    torch.manual_seed(0)
+    filt = Filter(VLD_CFG, obs_dim=145, act_dim=ACT_DIM)
+    policy = Policy(VLD_CFG.z_dim + VLD_CFG.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
+    return LearntController(filt, policy, DataConfig(), SLICES, seed=3, trim=trim)
+
+
+def hover_obs(position, yaw: float = 2.0) -> np.ndarray:
+    """What the preprocessor makes of a drone hovering still at `position`, facing `yaw`."""
+    q = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+    pose = np.concatenate([normalise(to_heading_frame(position, yaw), *POSITION_LIMITS), rotation_6d(q)])
+    obs = np.zeros(145, np.float32)
+    obs[:72] = np.tile(pose, 8)
+    return obs
+
+
+def fly_beside(trim: TrimConfig, observations: list[np.ndarray], goals: list[np.ndarray]) -> list[np.ndarray]:
+    """The trimmed controller's actions, each minus the action of the same policy alone (trim off), flown in
+    lockstep on the same observations, given the goal moved by the trim the integral law predicts."""
+    ctrl, alone = trimmed(trim), trimmed(TrimConfig(source="off"))
+    ctrl.reset(goals[0])
+    alone.reset(goals[0])
+    committed = np.zeros((2, 8, 4), np.float32)
+    expected, last_goal, last, diffs = np.zeros(3), goals[0], None, []
+    for k, (obs, goal) in enumerate(zip(observations, goals, strict=True)):
+        if not np.array_equal(goal, last_goal):
+            expected, last_goal = np.zeros(3), goal
+        position = mocap_position(obs[:72])
+        offset, still = position - goal[:3], last is not None and np.linalg.norm(position - last) < 1e-9
+        if still and np.linalg.norm(offset) <= trim.radius_m:  # a drone that hovers still near the goal
+            expected = np.clip(expected + trim.gain_per_s * STEP_S * offset, -trim.limit_m, trim.limit_m)
+        last = position if k >= VLD_CFG.init_window - 1 else None  # the trim starts with the filter's state
+        a = ctrl.act(obs, committed, goal)
+        b = alone.act(obs, committed, np.concatenate([goal[:3] - expected, goal[3:]]))
+        diffs.append(np.abs(a - b).max())
+    return diffs
+
+
+def test_the_goal_trim_moves_the_goal_against_the_measured_offset_up_to_its_limit():
+    """Hovering still 10 cm off in x (and less in y, z) near the goal: from the second step with a state, each
+    step moves the goal the policy sees by gain * 72 ms * offset the other way, until x reaches the 20 cm limit
+    (after 28 steps)."""
+    offset = np.array([0.1, -0.05, 0.02])
+    trim = TrimConfig(source="mocap")
+    diffs = fly_beside(trim, [hover_obs(GOAL[:3] + offset)] * 40, [GOAL] * 40)
+    assert max(diffs) < 1e-5
+    ctrl = trimmed(trim)
+    ctrl.reset(GOAL)
+    for _ in range(40):
+        ctrl.act(hover_obs(GOAL[:3] + offset), np.zeros((2, 8, 4), np.float32), GOAL)
+    assert ctrl.trim == pytest.approx([0.2, -0.05 * 37 * STEP_S, 0.02 * 37 * STEP_S], abs=1e-5)
+
+
+def test_the_goal_trim_waits_for_the_goal_and_stillness_holds_through_a_dropout_and_restarts_with_a_new_goal():
+    near, far = hover_obs(GOAL[:3] + np.array([0.1, 0.1, 0.0])), hover_obs(GOAL[:3] + np.array([0.4, 0.0, 0.0]))
+    dropout = near.copy()
+    dropout[:72] = np.nan
+    new_goal = GOAL + np.array([0.2, 0.0, 0.0, 0, 0, 0, 0])
+    observations = [far] * 6 + [near] * 10 + [dropout] * 3 + [near] * 3 + [hover_obs(new_goal[:3] + 0.05)] * 4
+    goals = [GOAL] * 22 + [new_goal] * 4
+    diffs = fly_beside(TrimConfig(source="mocap"), observations, goals)
+    assert max(diffs) < 1e-5
+    # The policy alone on the untrimmed goal: the same until the drone has hovered near for a step, then not.
+    untrimmed = trimmed(TrimConfig(source="off"))
+    ctrl = trimmed(TrimConfig(source="mocap"))
+    for c in (ctrl, untrimmed):
+        c.reset(GOAL)
+    gaps = [np.abs(ctrl.act(o, np.zeros((2, 8, 4)), g) - untrimmed.act(o, np.zeros((2, 8, 4)), g)).max()
+            for o, g in zip(observations, goals, strict=True)]  # fmt: skip
+    assert max(gaps[:7]) == 0 and min(gaps[7:22]) > 1e-5
+
+
+def test_a_trim_that_cannot_work_is_refused():
+    with pytest.raises(ValueError, match="trim source"):
+        TrimConfig(source="gps")
+    with pytest.raises(ValueError, match=">= 0"):
+        TrimConfig(gain_per_s=-1.0)
+    with pytest.raises(ValueError, match="sees no mocap"):
+        LearntController(*parts_of(trimmed(TrimConfig(source="off"))), DataConfig(streams=("lidar",)), SLICES,
+                         trim=TrimConfig(source="mocap"))  # fmt: skip
+    with pytest.raises(ValueError, match="no readout"):
+        LearntController(*parts_of(trimmed(TrimConfig(source="off"))), DataConfig(), SLICES,
+                         trim=TrimConfig(source="readout"))  # fmt: skip
+
+
+def parts_of(ctrl: LearntController) -> tuple:
+    return ctrl.filter, ctrl.policy

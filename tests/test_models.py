@@ -1,14 +1,16 @@
 """The committed controllers under models/: onboard parts only, small, named after their row, and carrying
-the command and data budget that made them."""
+the command and data budget that made them; and what the goal trim makes of the MocapVel one in flight."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from harness.evaluate import Job, job_seed, run_job
 from learner.controller import load_controller
 from learner.streams import config_streams
 
@@ -39,3 +41,16 @@ def test_a_committed_controller_loads_and_says_what_it_was_trained_on(path):
     for _ in range(ctrl.filter.cfg.init_window + 2):
         a = ctrl.act(np.zeros(width, np.float32), np.zeros((2, 8, 4), np.float32), np.array([0, 0, 1, 1, 0, 0, 0]))
     assert a.shape == (8, 4) and np.all(np.abs(a) <= 1)
+
+
+def test_the_goal_trim_takes_the_committed_mocapvel_controllers_steady_offset_away():
+    """Pair 6 (a goal near a corner), where the policy alone settles over 10 cm off the goal: with the goal
+    trim integrating the measured mocap offset, its final error is under 5 cm, and under half the policy's
+    alone; it arrives as fast (the trim only acts within 30 cm of the goal)."""
+    model = next(m for m in MODELS if m.name == "mocapvel-yaw-off.pt")
+    scenarios = Path(__file__).resolve().parents[1] / "scenarios" / "fly_to_marker.toml"
+    job = Job(str(scenarios), "yaw_off", 6, 0, "mocapvel", str(model), job_seed(0, "yaw_off", 6, 0), 25.0)
+    alone, trimmed = run_job(replace(job, trim="off")), run_job(job)
+    assert alone.success and trimmed.success and not alone.error and not trimmed.error
+    assert trimmed.final_position_error_cm < 5 and trimmed.final_position_error_cm < alone.final_position_error_cm / 2
+    assert abs(trimmed.time_to_success_s - alone.time_to_success_s) < 0.5

@@ -57,8 +57,10 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     published = torch.load(out / "models" / "mocapvel-yaw-off.pt", weights_only=True)
     assert published["provenance"]["model_steps"] == sum(len(e) for e in episodes)
     assert "reproduce" in published["provenance"]["command"]
-    for name in ("eval_learnt", "eval_pid"):
-        assert "| MocapVel |" in (out / name / "report.md").read_text()
+    for name, trim in (("eval_learnt", "auto"), ("eval_learnt_trim_off", "off"), ("eval_pid", None)):
+        report = (out / name / "report.md").read_text()
+        assert "| MocapVel |" in report and (trim is None) == ("Goal trim" not in report)
+        assert trim is None or f"Goal trim: `{trim}`" in report
     stages = json.loads((out / "stages.json").read_text())
     assert list(stages) == ["collect_pid", "train_r0", "collect_r1", "train_r1", "evaluate"]
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)

@@ -14,6 +14,7 @@ from learner.preprocess import (
     LidarFilter,
     Preprocessor,
     lidar_velocity,
+    mocap_position,
     normalise,
     rotation_6d,
     to_heading_frame,
@@ -151,3 +152,28 @@ def test_preprocessor_mocapvel_layout_and_values():
 def test_lidar_configs_need_the_sensor_directions():
     with pytest.raises(ValueError, match="directions"):
         Preprocessor("lidarvel")
+
+
+@given(
+    st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.05, 2.35),
+    st.floats(-math.pi, math.pi), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5),
+)  # fmt: skip
+def test_mocap_position_undoes_the_preprocessing_of_the_newest_sample(x, y, z, yaw, roll, pitch):
+    """The cage-frame position read back from an observation's mocap columns is the newest sample's, anywhere
+    in the 3 x 3 m cage, for any heading and tilt (the heading comes from the rotation's first column, as
+    yaw_of reads it)."""
+    bufs = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
+    cr, sr, cp, sp, cy, sy = (f(a / 2) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
+    q = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+         cr * cp * sy - sr * sp * cy]  # fmt: skip
+    for k in range(8):
+        older = k < 7  # every sample but the newest elsewhere: the reading must be the newest's
+        bufs["mocap_pose"].push(0.009 * (k + 1), [0.0 if older else x, -1.0 if older else y, 2.0 if older else z, *q])
+        for name in ("mocap_velocity", "imu_attitude", "imu_acc"):
+            bufs[name].push(0.009 * (k + 1), [0.0, 0.0, 1.0])
+    bufs["battery"].push(0.05, [14.8])
+    bufs["goal"].push(0.07, [0, 0, 1, 1, 0, 0, 0])
+    pre = Preprocessor("mocapvel")
+    obs = pre(assemble(bufs, "mocapvel", 0.072))
+    start, stop = pre.slices["mocap_pose"]
+    assert mocap_position(obs[start:stop]) == pytest.approx([x, y, z], abs=1e-5)

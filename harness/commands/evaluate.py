@@ -16,6 +16,7 @@ from harness.randomisation import load_randomisation
 from harness.report import write_report
 from harness.scenarios import load_scenario
 from learner.control import ControlLimits
+from learner.controller import TRIM_SOURCES, TrimConfig
 from learner.onboard import make_controller
 from learner.streams import CONFIGS
 
@@ -31,12 +32,14 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-limit", type=float, help="override the scenario's time limit, s")
     p.add_argument("--pairs", type=int, help="fly only the first N pairs of each setting (a quick look)")
     p.add_argument("--randomise", type=Path, help="domain randomisation TOML: each flight's airframe drawn from it")
+    p.add_argument("--trim", choices=TRIM_SOURCES, default="auto",
+                   help="a learnt controller's goal trim: 'off' flies its policy alone, as the paper did")  # fmt: skip
 
 
 def configs_of(args: argparse.Namespace) -> list[str]:
     """The drone configurations of --config, once the shared flight options have been checked."""
     try:  # a bad spec or file fails here, not in every flight
-        make_controller(args.controller, {}, ControlLimits(), args.seed)
+        make_controller(args.controller, {}, ControlLimits(), args.seed, TrimConfig(source=args.trim))
     except (ImportError, AttributeError) as e:
         raise ValueError(f"--controller {args.controller!r}: {e}") from e
     configs = [c.strip() for c in args.config.split(",") if c.strip()]
@@ -49,13 +52,13 @@ def configs_of(args: argparse.Namespace) -> list[str]:
 
 
 def narrow(jobs: list[Job], args: argparse.Namespace) -> list[Job]:
-    """--pairs and --randomise applied to planned jobs."""
+    """--pairs, --randomise and --trim applied to planned jobs."""
     if args.pairs is not None:
         jobs = [j for j in jobs if j.pair < args.pairs]
     if args.randomise is not None:
         load_randomisation(args.randomise)  # a bad file fails here, not in every worker
         jobs = [replace(j, randomise=str(args.randomise)) for j in jobs]
-    return jobs
+    return [replace(j, trim=args.trim) for j in jobs]
 
 
 def fly_and_report(jobs: list[Job], args: argparse.Namespace, write: Callable[[list, float], Path]) -> int:
@@ -90,4 +93,4 @@ def run(args: argparse.Namespace) -> int:
     jobs = narrow(plan(scenario, settings, configs, args.controller, args.repeat, args.seed,
                        str(args.out / "recordings")), args)  # fmt: skip
     return fly_and_report(jobs, args, lambda results, wall: write_report(
-        args.out, results, scenario, settings, configs, args.controller, command_line(), wall))  # fmt: skip
+        args.out, results, scenario, settings, configs, args.controller, command_line(), wall, args.trim))  # fmt: skip

@@ -25,6 +25,7 @@ from harness.flight import fly
 from harness.sim import Start
 from harness.world import World, WorldConfig
 from learner.control import ControlLimits
+from learner.controller import TRIM_SOURCES, TrimConfig
 from learner.loop import LoopConfig
 from learner.onboard import HOVER_HEIGHT_M
 from learner.streams import CONFIGS
@@ -40,6 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="the goal marker; the drone hovers 1 m above it")  # fmt: skip
     p.add_argument("--yaw", choices=("off", "on"), default="off")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--trim", choices=TRIM_SOURCES, default="auto", help="a learnt controller's goal trim")
     p.add_argument("--realtime", action="store_true", help="onboard stack in its own process, wall-clock time")
     p.set_defaults(func=run)
 
@@ -47,7 +49,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.seconds) and 0 < args.seconds <= 3600):
         raise ValueError(f"--seconds {args.seconds!r} must be in (0, 3600]")
-    loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"))
+    loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"),
+                             trim=TrimConfig(source=args.trim))  # fmt: skip
     start = Start(position_m=(*args.start, None))
     goal = np.array([*args.goal[:2], args.goal[2] + HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
     t0 = time.perf_counter()
@@ -83,7 +86,7 @@ def fly_realtime(args: argparse.Namespace, loop_config: LoopConfig, start: Start
         devices.write_text(f'[fc]\nendpoint = "{pty.path}"\n\n[mocap]\nendpoint = "udp:127.0.0.1:{world.mocap_port}"\n')
         cmd = [sys.executable, "-m", "learner.onboard", "--devices", str(devices), "--controller", args.controller,
                "--config", args.config, "--seconds", str(args.seconds), "--yaw", args.yaw, "--seed", str(args.seed),
-               "--goal", *map(str, args.goal)]  # fmt: skip
+               "--trim", args.trim, "--goal", *map(str, args.goal)]  # fmt: skip
         child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
         try:
             while child.poll() is None:

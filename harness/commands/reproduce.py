@@ -6,7 +6,8 @@ where they stopped):
   2. train    the model, then the controller, on everything recorded so far;
   3. rounds   collect more flight with the learnt controller and train on, from where the last training
               stopped, until `--total-minutes` (the paper: about 30 minutes, some 25,000 model steps);
-  4. evaluate the final controller and the PID baseline on the scenario file, and write the report.
+  4. evaluate the final controller (with its goal trim, and its policy alone) and the PID baseline on the
+              scenario file, and write their reports.
 The final controller's onboard parts are copied to DIR/models/<config>-yaw-<off|on>.pt. DIR/stages.json
 records each stage's wall time.
 """
@@ -19,6 +20,7 @@ import os
 import shlex
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -145,18 +147,24 @@ def run(args: argparse.Namespace) -> int:
     publish(controller, model, data, "flyhil " + shlex.join(sys.argv[1:]))
 
     def evaluate() -> None:
-        for name, spec in (("learnt", str(model)), ("pid", "pid")):
-            jobs = plan(
-                scenario, [setting], [args.config], spec, 1, args.seed, str(out / f"eval_{name}" / "recordings")
-            )
+        # The learnt controller with its goal trim, its policy alone (the paper's method), and the PID.
+        for name, spec, trim in (("learnt", str(model), "auto"), ("learnt_trim_off", str(model), "off"),
+                                 ("pid", "pid", "auto")):  # fmt: skip
+            recordings = str(out / f"eval_{name}" / "recordings")
+            jobs = [
+                replace(j, trim=trim) for j in plan(scenario, [setting], [args.config], spec, 1, args.seed, recordings)
+            ]
             t0 = time.perf_counter()
             results = run_all(jobs, args.workers)
             command = "flyhil " + shlex.join(sys.argv[1:])
             write_report(out / f"eval_{name}", results, scenario, [setting], [args.config], spec, command,
-                         time.perf_counter() - t0)  # fmt: skip
+                         time.perf_counter() - t0, trim)  # fmt: skip
 
     stages.run("evaluate", evaluate)
     print(f"controller         {model}")
-    print(f"reports            {out / 'eval_learnt' / 'report.md'} (learnt), {out / 'eval_pid' / 'report.md'} (PID)")
+    print(
+        f"reports            {out / 'eval_learnt' / 'report.md'} (learnt), {out / 'eval_learnt_trim_off'} "
+        f"(its policy alone), {out / 'eval_pid'} (PID)"
+    )
     print("stage wall times   " + ", ".join(f"{k} {v:.0f} s" for k, v in stages.done.items()))
     return 0
