@@ -10,8 +10,8 @@ import torch
 from learner.controller import Controller, LearntController, TrimConfig, load_controller, save_controller
 from learner.data import ACT_DIM, GOAL_DIM, DataConfig, obs_columns
 from learner.mbac import AgentConfig, Policy
-from learner.preprocess import POSITION_LIMITS, mocap_position, normalise, rotation_6d, to_heading_frame
-from learner.streams import STEP_S
+from learner.preprocess import Preprocessor, mocap_position
+from learner.streams import STEP_S, STREAMS, StreamBuffer, assemble
 from learner.synthetic import flight
 from learner.vld import Filter, VLDConfig
 
@@ -100,26 +100,32 @@ def test_wild_inputs_give_finite_actions_in_range_and_bad_shapes_are_refused():
         ctrl.act(np.zeros(17, np.float32), np.zeros((8, 4), np.float32), np.zeros(7, np.float32))
 
 
-# The recorded layout of the mocapvel streams, eight samples of each per step (learner.preprocess).
-SLICES = {"mocap_pose": (0, 72), "mocap_velocity": (72, 96), "imu_attitude": (96, 120), "imu_acc": (120, 144),
-          "battery": (144, 145)}  # fmt: skip
 GOAL = np.array([0.5, -0.4, 1.2, 1.0, 0.0, 0.0, 0.0])
+
+
+def hover_obs(position, yaw: float = 2.0, pre: Preprocessor | None = None) -> np.ndarray:
+    """What the mocapvel preprocessor makes of a drone hovering still at `position`, facing `yaw`."""
+    bufs = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
+    for k in range(8):
+        t = 0.009 * (k + 1)
+        bufs["mocap_pose"].push(t, [*position, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        bufs["mocap_velocity"].push(t, [0.0, 0.0, 0.0])
+        bufs["imu_attitude"].push(t, [0.0, 0.0, np.degrees(yaw) % 360])
+        bufs["imu_acc"].push(t, [0.0, 0.0, 1.0])
+    bufs["battery"].push(0.05, [16.0])
+    bufs["goal"].push(0.07, list(GOAL))
+    return (pre or Preprocessor("mocapvel"))(assemble(bufs, "mocapvel", 0.072))
+
+
+LAYOUT = Preprocessor("mocapvel")  # the observation's width and slices, once it has made one
+OBS_WIDTH, SLICES = hover_obs(GOAL[:3], pre=LAYOUT).size, LAYOUT.slices
 
 
 def trimmed(trim: TrimConfig) -> LearntController:
     torch.manual_seed(0)
-    filt = Filter(VLD_CFG, obs_dim=145, act_dim=ACT_DIM)
+    filt = Filter(VLD_CFG, obs_dim=OBS_WIDTH, act_dim=ACT_DIM)
     policy = Policy(VLD_CFG.z_dim + VLD_CFG.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
     return LearntController(filt, policy, DataConfig(), SLICES, seed=3, trim=trim)
-
-
-def hover_obs(position, yaw: float = 2.0) -> np.ndarray:
-    """What the preprocessor makes of a drone hovering still at `position`, facing `yaw`."""
-    q = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-    pose = np.concatenate([normalise(to_heading_frame(position, yaw), *POSITION_LIMITS), rotation_6d(q)])
-    obs = np.zeros(145, np.float32)
-    obs[:72] = np.tile(pose, 8)
-    return obs
 
 
 def fly_beside(trim: TrimConfig, observations: list[np.ndarray], goals: list[np.ndarray]) -> list[np.ndarray]:
@@ -133,7 +139,7 @@ def fly_beside(trim: TrimConfig, observations: list[np.ndarray], goals: list[np.
     for k, (obs, goal) in enumerate(zip(observations, goals, strict=True)):
         if not np.array_equal(goal, last_goal):
             expected, last_goal = np.zeros(3), goal
-        position = mocap_position(obs[:72])
+        position = mocap_position(obs[slice(*SLICES["mocap_pose"])])
         offset, still = position - goal[:3], last is not None and np.linalg.norm(position - last) < 1e-9
         if still and np.linalg.norm(offset) <= trim.radius_m:  # a drone that hovers still near the goal
             expected = np.clip(expected + trim.gain_per_s * STEP_S * offset, -trim.limit_m, trim.limit_m)
@@ -162,7 +168,7 @@ def test_the_goal_trim_moves_the_goal_against_the_measured_offset_up_to_its_limi
 def test_the_goal_trim_waits_for_the_goal_and_stillness_holds_through_a_dropout_and_restarts_with_a_new_goal():
     near, far = hover_obs(GOAL[:3] + np.array([0.1, 0.1, 0.0])), hover_obs(GOAL[:3] + np.array([0.4, 0.0, 0.0]))
     dropout = near.copy()
-    dropout[:72] = np.nan
+    dropout[slice(*SLICES["mocap_pose"])] = np.nan
     new_goal = GOAL + np.array([0.2, 0.0, 0.0, 0, 0, 0, 0])
     observations = [far] * 6 + [near] * 10 + [dropout] * 3 + [near] * 3 + [hover_obs(new_goal[:3] + 0.05)] * 4
     goals = [GOAL] * 22 + [new_goal] * 4
