@@ -17,8 +17,8 @@ The goal trim (TrimConfig) is integral action around the policy, and not the pap
 static map from state and goal to action, so the few centimetres by which its model is wrong show as a steady
 offset at the goal, which it has no state to integrate away. Near the goal, while the drone hovers nearly still,
 the trim integrates the offset between a position (the measured mocap position, or the filter's readout) and
-the goal, and moves the goal the policy is given against it. `source = "off"` flies the policy alone, as the
-paper did.
+the goal, and moves the goal the policy is given against it. It holds while the position is missing or
+frozen. `source = "off"` flies the policy alone, as the paper did.
 """
 
 from __future__ import annotations
@@ -64,13 +64,14 @@ class TrimConfig:
     gain_per_s: float = 1.0  # trim per second per metre of offset: a time constant of about a second
     radius_m: float = 0.3  # integrates only this close to the goal, so the approach winds nothing up
     still_mps: float = 0.1  # and only this slow: a steady offset, not a swing that the integral would feed
+    settle_s: float = 0.25  # for this long: a swing's turning points are slow too
     limit_m: float = 0.2  # per axis
 
     def __post_init__(self) -> None:
         if self.source not in TRIM_SOURCES:
             raise ValueError(f"trim source={self.source!r}: one of {TRIM_SOURCES}")
-        if not all(v >= 0 for v in (self.gain_per_s, self.radius_m, self.still_mps, self.limit_m)):
-            raise ValueError(f"trim gain_per_s, radius_m, still_mps and limit_m must be >= 0: {self}")
+        if not all(v >= 0 for v in (self.gain_per_s, self.radius_m, self.still_mps, self.settle_s, self.limit_m)):
+            raise ValueError(f"trim gain_per_s, radius_m, still_mps, settle_s and limit_m must be >= 0: {self}")
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
@@ -144,6 +145,8 @@ class LearntController:
         self.older: np.ndarray | None = None  # committed[0] of the previous call: actions[t-2]
         self.trim, self.trim_goal = np.zeros(3), np.asarray(goal, np.float64).copy()
         self.last_position = np.full(3, np.nan)  # the trim's position one step ago
+        self.last_pose: np.ndarray | None = None  # and the mocap columns it came from
+        self.settled_steps = 0  # steps in a row near the goal and still
 
     @torch.no_grad()
     def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -191,16 +194,24 @@ class LearntController:
         if self.trim_source == "off":
             return goal
         if not np.array_equal(goal, self.trim_goal):
-            self.trim, self.trim_goal = np.zeros(3), goal.astype(np.float64)
+            self.trim, self.trim_goal, self.settled_steps = np.zeros(3), goal.astype(np.float64), 0
+        frozen = False
         if self.trim_source == "mocap":
-            position = mocap_position(obs_step[slice(*self.obs_slices["mocap_pose"])])
+            pose = obs_step[slice(*self.obs_slices["mocap_pose"])]
+            # A tracker that repeats its poses to the bit has frozen (a real one's noise, a few tenths of a
+            # millimetre, never does): its position would read as a drone hovering perfectly still.
+            frozen = self.last_pose is not None and np.array_equal(pose, self.last_pose)
+            self.last_pose = pose.copy()
+            position = mocap_position(pose)
         else:
             position = feat[0, :3].numpy().astype(np.float64)
         offset, speed = position - goal[:3], np.linalg.norm(position - self.last_position) / STEP_S
         self.last_position = position
         cfg = self.trim_cfg
-        # NaN (a mocap dropout, or the step after one) compares false: the trim holds.
-        if np.linalg.norm(offset) <= cfg.radius_m and speed <= cfg.still_mps:
+        # NaN (a mocap dropout, or the step after one) compares false: the trim holds, as it does while frozen.
+        settled = not frozen and np.linalg.norm(offset) <= cfg.radius_m and speed <= cfg.still_mps
+        self.settled_steps = self.settled_steps + 1 if settled else 0
+        if settled and self.settled_steps * STEP_S >= cfg.settle_s:
             self.trim = np.clip(self.trim + cfg.gain_per_s * STEP_S * offset, -cfg.limit_m, cfg.limit_m)
         return np.concatenate([goal[:3] - self.trim, goal[3:]])
 

@@ -3,6 +3,8 @@ the checkpoint round trip, what the checkpoint holds, wild inputs, and the goal 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -103,12 +105,18 @@ def test_wild_inputs_give_finite_actions_in_range_and_bad_shapes_are_refused():
 GOAL = np.array([0.5, -0.4, 1.2, 1.0, 0.0, 0.0, 0.0])
 
 
-def hover_obs(position, yaw: float = 2.0, pre: Preprocessor | None = None) -> np.ndarray:
-    """What the mocapvel preprocessor makes of a drone hovering still at `position`, facing `yaw`."""
+TRACKER_NOISE_M = 0.0003  # per axis and sample: the emulated tracker's position noise, a real one's order
+
+
+def hover_obs(position, yaw: float = 2.0, pre: Preprocessor | None = None, rng: np.random.Generator | None = None
+              ) -> np.ndarray:  # fmt: skip
+    """What the mocapvel preprocessor makes of a drone hovering still at `position`, facing `yaw`: without `rng`
+    a tracker that repeats one pose to the bit (frozen), with it a live one's noise on every sample."""
     bufs = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
     for k in range(8):
         t = 0.009 * (k + 1)
-        bufs["mocap_pose"].push(t, [*position, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        noise = rng.normal(0.0, TRACKER_NOISE_M, 3) if rng is not None else np.zeros(3)
+        bufs["mocap_pose"].push(t, [*(np.asarray(position) + noise), np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
         bufs["mocap_velocity"].push(t, [0.0, 0.0, 0.0])
         bufs["imu_attitude"].push(t, [0.0, 0.0, np.degrees(yaw) % 360])
         bufs["imu_acc"].push(t, [0.0, 0.0, 1.0])
@@ -117,8 +125,17 @@ def hover_obs(position, yaw: float = 2.0, pre: Preprocessor | None = None) -> np
     return (pre or Preprocessor("mocapvel"))(assemble(bufs, "mocapvel", 0.072))
 
 
+def hovering(position, steps: int, seed: int = 0) -> list[np.ndarray]:
+    """`steps` observations of a drone hovering at `position`, seen by a live tracker."""
+    rng = np.random.default_rng(seed)
+    return [hover_obs(position, pre=LAYOUT, rng=rng) for _ in range(steps)]
+
+
 LAYOUT = Preprocessor("mocapvel")  # the observation's width and slices, once it has made one
 OBS_WIDTH, SLICES = hover_obs(GOAL[:3], pre=LAYOUT).size, LAYOUT.slices
+
+
+SETTLE_STEPS = max(1, math.ceil(TrimConfig().settle_s / STEP_S))  # settled steps before the default trim integrates
 
 
 def trimmed(trim: TrimConfig) -> LearntController:
@@ -135,15 +152,21 @@ def fly_beside(trim: TrimConfig, observations: list[np.ndarray], goals: list[np.
     ctrl.reset(goals[0])
     alone.reset(goals[0])
     committed = np.zeros((2, 8, 4), np.float32)
-    expected, last_goal, last, diffs = np.zeros(3), goals[0], None, []
+    expected, last_goal, last, last_pose, settled_for, diffs = np.zeros(3), goals[0], None, None, 0, []
     for k, (obs, goal) in enumerate(zip(observations, goals, strict=True)):
         if not np.array_equal(goal, last_goal):
-            expected, last_goal = np.zeros(3), goal
-        position = mocap_position(obs[slice(*SLICES["mocap_pose"])])
-        offset, still = position - goal[:3], last is not None and np.linalg.norm(position - last) < 1e-9
-        if still and np.linalg.norm(offset) <= trim.radius_m:  # a drone that hovers still near the goal
+            expected, last_goal, settled_for = np.zeros(3), goal, 0
+        pose = obs[slice(*SLICES["mocap_pose"])]
+        position = mocap_position(pose)
+        offset = position - goal[:3]
+        live = last_pose is not None and not np.array_equal(pose, last_pose)
+        still = last is not None and np.linalg.norm(position - last) <= trim.still_mps * STEP_S
+        settled = live and still and np.linalg.norm(offset) <= trim.radius_m  # hovering near the goal, seen live
+        settled_for = settled_for + 1 if settled else 0
+        if settled and settled_for * STEP_S >= trim.settle_s:
             expected = np.clip(expected + trim.gain_per_s * STEP_S * offset, -trim.limit_m, trim.limit_m)
-        last = position if k >= VLD_CFG.init_window - 1 else None  # the trim starts with the filter's state
+        if k >= VLD_CFG.init_window - 1:  # the trim starts with the filter's state
+            last, last_pose = position, pose
         a = ctrl.act(obs, committed, goal)
         b = alone.act(obs, committed, np.concatenate([goal[:3] - expected, goal[3:]]))
         diffs.append(np.abs(a - b).max())
@@ -151,37 +174,59 @@ def fly_beside(trim: TrimConfig, observations: list[np.ndarray], goals: list[np.
 
 
 def test_the_goal_trim_moves_the_goal_against_the_measured_offset_up_to_its_limit():
-    """Hovering still 10 cm off in x (and less in y, z) near the goal: from the second step with a state, each
-    step moves the goal the policy sees by gain * 72 ms * offset the other way, until x reaches the 20 cm limit
-    (after 28 steps)."""
+    """Hovering 10 cm off in x (and less in y, z) near the goal: once it has hovered there for settle_s (from
+    the second step with a state), each step moves the goal the policy sees by gain * 72 ms * offset the other
+    way, until x reaches the 20 cm limit. The tracker's noise moves the y and z sums by about 0.1 mm."""
     offset = np.array([0.1, -0.05, 0.02])
     trim = TrimConfig(source="mocap")
-    diffs = fly_beside(trim, [hover_obs(GOAL[:3] + offset)] * 40, [GOAL] * 40)
-    assert max(diffs) < 1e-5
+    observations = hovering(GOAL[:3] + offset, 40)
+    assert max(fly_beside(trim, observations, [GOAL] * 40)) < 1e-5
     ctrl = trimmed(trim)
     ctrl.reset(GOAL)
-    for _ in range(40):
-        ctrl.act(hover_obs(GOAL[:3] + offset), np.zeros((2, 8, 4), np.float32), GOAL)
-    assert ctrl.trim == pytest.approx([0.2, -0.05 * 37 * STEP_S, 0.02 * 37 * STEP_S], abs=1e-5)
+    for obs in observations:
+        ctrl.act(obs, np.zeros((2, 8, 4), np.float32), GOAL)
+    steps = 38 - SETTLE_STEPS  # steps 3 to 39 hover near the goal, and the first SETTLE_STEPS - 1 wait
+    assert ctrl.trim == pytest.approx([0.2, -0.05 * steps * STEP_S, 0.02 * steps * STEP_S], abs=5e-4)
 
 
 def test_the_goal_trim_waits_for_the_goal_and_stillness_holds_through_a_dropout_and_restarts_with_a_new_goal():
-    near, far = hover_obs(GOAL[:3] + np.array([0.1, 0.1, 0.0])), hover_obs(GOAL[:3] + np.array([0.4, 0.0, 0.0]))
-    dropout = near.copy()
+    near, far = GOAL[:3] + np.array([0.1, 0.1, 0.0]), GOAL[:3] + np.array([0.4, 0.0, 0.0])
+    dropout = hover_obs(near)
     dropout[slice(*SLICES["mocap_pose"])] = np.nan
     new_goal = GOAL + np.array([0.2, 0.0, 0.0, 0, 0, 0, 0])
-    observations = [far] * 6 + [near] * 10 + [dropout] * 3 + [near] * 3 + [hover_obs(new_goal[:3] + 0.05)] * 4
+    observations = [*hovering(far, 6), *hovering(near, 10, seed=1), *[dropout] * 3, *hovering(near, 3, seed=2),
+                    *hovering(new_goal[:3] + 0.05, 4, seed=3)]  # fmt: skip
     goals = [GOAL] * 22 + [new_goal] * 4
     diffs = fly_beside(TrimConfig(source="mocap"), observations, goals)
     assert max(diffs) < 1e-5
-    # The policy alone on the untrimmed goal: the same until the drone has hovered near for a step, then not.
+    # The policy alone on the untrimmed goal: the same until the drone has hovered near for settle_s, then not.
     untrimmed = trimmed(TrimConfig(source="off"))
     ctrl = trimmed(TrimConfig(source="mocap"))
     for c in (ctrl, untrimmed):
         c.reset(GOAL)
     gaps = [np.abs(ctrl.act(o, np.zeros((2, 8, 4)), g) - untrimmed.act(o, np.zeros((2, 8, 4)), g)).max()
             for o, g in zip(observations, goals, strict=True)]  # fmt: skip
-    assert max(gaps[:7]) == 0 and min(gaps[7:22]) > 1e-5
+    first = 6 + SETTLE_STEPS  # step 6 arrives near at speed: the first still step is 7
+    assert max(gaps[:first]) == 0 and min(gaps[first:22]) > 1e-5
+
+
+def test_the_goal_trim_holds_while_the_tracker_repeats_its_poses_to_the_bit():
+    """A frozen tracker (the harness's mocap_freeze fault: one pose with fresh timestamps) reads as a drone
+    hovering perfectly still. Integrating its stale offset flew the committed MocapVel controller into the
+    walls: the trim holds until the poses move again."""
+    trim = TrimConfig(source="mocap")
+    live = hovering(GOAL[:3] + np.array([0.1, -0.1, 0.0]), 12)
+    observations = [*live, *[live[-1]] * 10, *hovering(GOAL[:3] + np.array([0.1, -0.1, 0.0]), 5, seed=1)]
+    assert max(fly_beside(trim, observations, [GOAL] * len(observations))) < 1e-5
+    ctrl = trimmed(trim)
+    ctrl.reset(GOAL)
+    trims = []
+    for obs in observations:
+        ctrl.act(obs, np.zeros((2, 8, 4), np.float32), GOAL)
+        trims.append(ctrl.trim.copy())
+    assert np.abs(trims[11][:2]).min() > 0.02  # in x and y it integrated while the tracker was live
+    assert all(np.array_equal(t, trims[11]) for t in trims[12:22])  # and held while it was frozen
+    assert np.abs(trims[-1] - trims[21])[:2].min() > 1e-3  # and goes on once the poses move again
 
 
 def test_a_trim_that_cannot_work_is_refused():
