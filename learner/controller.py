@@ -64,14 +64,13 @@ class TrimConfig:
     gain_per_s: float = 1.0  # trim per second per metre of offset: a time constant of about a second
     radius_m: float = 0.3  # integrates only this close to the goal, so the approach winds nothing up
     still_mps: float = 0.1  # and only this slow: a steady offset, not a swing that the integral would feed
-    settle_s: float = 0.25  # for this long: a swing's turning points are slow too
     limit_m: float = 0.2  # per axis
 
     def __post_init__(self) -> None:
         if self.source not in TRIM_SOURCES:
             raise ValueError(f"trim source={self.source!r}: one of {TRIM_SOURCES}")
-        if not all(v >= 0 for v in (self.gain_per_s, self.radius_m, self.still_mps, self.settle_s, self.limit_m)):
-            raise ValueError(f"trim gain_per_s, radius_m, still_mps, settle_s and limit_m must be >= 0: {self}")
+        if not all(v >= 0 for v in (self.gain_per_s, self.radius_m, self.still_mps, self.limit_m)):
+            raise ValueError(f"trim gain_per_s, radius_m, still_mps and limit_m must be >= 0: {self}")
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
@@ -146,7 +145,6 @@ class LearntController:
         self.trim, self.trim_goal = np.zeros(3), np.asarray(goal, np.float64).copy()
         self.last_position = np.full(3, np.nan)  # the trim's position one step ago
         self.last_pose: np.ndarray | None = None  # and the mocap columns it came from
-        self.settled_steps = 0  # steps in a row near the goal and still
 
     @torch.no_grad()
     def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -194,7 +192,7 @@ class LearntController:
         if self.trim_source == "off":
             return goal
         if not np.array_equal(goal, self.trim_goal):
-            self.trim, self.trim_goal, self.settled_steps = np.zeros(3), goal.astype(np.float64), 0
+            self.trim, self.trim_goal = np.zeros(3), goal.astype(np.float64)
         frozen = False
         if self.trim_source == "mocap":
             pose = obs_step[slice(*self.obs_slices["mocap_pose"])]
@@ -209,9 +207,7 @@ class LearntController:
         self.last_position = position
         cfg = self.trim_cfg
         # NaN (a mocap dropout, or the step after one) compares false: the trim holds, as it does while frozen.
-        settled = not frozen and np.linalg.norm(offset) <= cfg.radius_m and speed <= cfg.still_mps
-        self.settled_steps = self.settled_steps + 1 if settled else 0
-        if settled and self.settled_steps * STEP_S >= cfg.settle_s:
+        if not frozen and np.linalg.norm(offset) <= cfg.radius_m and speed <= cfg.still_mps:
             self.trim = np.clip(self.trim + cfg.gain_per_s * STEP_S * offset, -cfg.limit_m, cfg.limit_m)
         return np.concatenate([goal[:3] - self.trim, goal[3:]])
 

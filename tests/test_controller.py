@@ -3,8 +3,6 @@ the checkpoint round trip, what the checkpoint holds, wild inputs, and the goal 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 import torch
@@ -135,9 +133,6 @@ LAYOUT = Preprocessor("mocapvel")  # the observation's width and slices, once it
 OBS_WIDTH, SLICES = hover_obs(GOAL[:3], pre=LAYOUT).size, LAYOUT.slices
 
 
-SETTLE_STEPS = max(1, math.ceil(TrimConfig().settle_s / STEP_S))  # settled steps before the default trim integrates
-
-
 def trimmed(trim: TrimConfig) -> LearntController:
     torch.manual_seed(0)
     filt = Filter(VLD_CFG, obs_dim=OBS_WIDTH, act_dim=ACT_DIM)
@@ -152,18 +147,16 @@ def fly_beside(trim: TrimConfig, observations: list[np.ndarray], goals: list[np.
     ctrl.reset(goals[0])
     alone.reset(goals[0])
     committed = np.zeros((2, 8, 4), np.float32)
-    expected, last_goal, last, last_pose, settled_for, diffs = np.zeros(3), goals[0], None, None, 0, []
+    expected, last_goal, last, last_pose, diffs = np.zeros(3), goals[0], None, None, []
     for k, (obs, goal) in enumerate(zip(observations, goals, strict=True)):
         if not np.array_equal(goal, last_goal):
-            expected, last_goal, settled_for = np.zeros(3), goal, 0
+            expected, last_goal = np.zeros(3), goal
         pose = obs[slice(*SLICES["mocap_pose"])]
         position = mocap_position(pose)
         offset = position - goal[:3]
         live = last_pose is not None and not np.array_equal(pose, last_pose)
         still = last is not None and np.linalg.norm(position - last) <= trim.still_mps * STEP_S
-        settled = live and still and np.linalg.norm(offset) <= trim.radius_m  # hovering near the goal, seen live
-        settled_for = settled_for + 1 if settled else 0
-        if settled and settled_for * STEP_S >= trim.settle_s:
+        if live and still and np.linalg.norm(offset) <= trim.radius_m:  # hovering near the goal, seen live
             expected = np.clip(expected + trim.gain_per_s * STEP_S * offset, -trim.limit_m, trim.limit_m)
         if k >= VLD_CFG.init_window - 1:  # the trim starts with the filter's state
             last, last_pose = position, pose
@@ -174,9 +167,9 @@ def fly_beside(trim: TrimConfig, observations: list[np.ndarray], goals: list[np.
 
 
 def test_the_goal_trim_moves_the_goal_against_the_measured_offset_up_to_its_limit():
-    """Hovering 10 cm off in x (and less in y, z) near the goal: once it has hovered there for settle_s (from
-    the second step with a state), each step moves the goal the policy sees by gain * 72 ms * offset the other
-    way, until x reaches the 20 cm limit. The tracker's noise moves the y and z sums by about 0.1 mm."""
+    """Hovering 10 cm off in x (and less in y, z) near the goal: from the second step with a state, each step
+    moves the goal the policy sees by gain * 72 ms * offset the other way, until x reaches the 20 cm limit
+    (after 28 steps). The tracker's noise moves the y and z sums by about 0.1 mm."""
     offset = np.array([0.1, -0.05, 0.02])
     trim = TrimConfig(source="mocap")
     observations = hovering(GOAL[:3] + offset, 40)
@@ -185,8 +178,7 @@ def test_the_goal_trim_moves_the_goal_against_the_measured_offset_up_to_its_limi
     ctrl.reset(GOAL)
     for obs in observations:
         ctrl.act(obs, np.zeros((2, 8, 4), np.float32), GOAL)
-    steps = 38 - SETTLE_STEPS  # steps 3 to 39 hover near the goal, and the first SETTLE_STEPS - 1 wait
-    assert ctrl.trim == pytest.approx([0.2, -0.05 * steps * STEP_S, 0.02 * steps * STEP_S], abs=5e-4)
+    assert ctrl.trim == pytest.approx([0.2, -0.05 * 37 * STEP_S, 0.02 * 37 * STEP_S], abs=5e-4)
 
 
 def test_the_goal_trim_waits_for_the_goal_and_stillness_holds_through_a_dropout_and_restarts_with_a_new_goal():
@@ -199,15 +191,14 @@ def test_the_goal_trim_waits_for_the_goal_and_stillness_holds_through_a_dropout_
     goals = [GOAL] * 22 + [new_goal] * 4
     diffs = fly_beside(TrimConfig(source="mocap"), observations, goals)
     assert max(diffs) < 1e-5
-    # The policy alone on the untrimmed goal: the same until the drone has hovered near for settle_s, then not.
+    # The policy alone on the untrimmed goal: the same until the drone has hovered near for a step, then not.
     untrimmed = trimmed(TrimConfig(source="off"))
     ctrl = trimmed(TrimConfig(source="mocap"))
     for c in (ctrl, untrimmed):
         c.reset(GOAL)
     gaps = [np.abs(ctrl.act(o, np.zeros((2, 8, 4)), g) - untrimmed.act(o, np.zeros((2, 8, 4)), g)).max()
             for o, g in zip(observations, goals, strict=True)]  # fmt: skip
-    first = 6 + SETTLE_STEPS  # step 6 arrives near at speed: the first still step is 7
-    assert max(gaps[:first]) == 0 and min(gaps[first:22]) > 1e-5
+    assert max(gaps[:7]) == 0 and min(gaps[7:22]) > 1e-5
 
 
 def test_the_goal_trim_holds_while_the_tracker_repeats_its_poses_to_the_bit():
@@ -226,7 +217,7 @@ def test_the_goal_trim_holds_while_the_tracker_repeats_its_poses_to_the_bit():
         trims.append(ctrl.trim.copy())
     assert np.abs(trims[11][:2]).min() > 0.02  # in x and y it integrated while the tracker was live
     assert all(np.array_equal(t, trims[11]) for t in trims[12:22])  # and held while it was frozen
-    assert np.abs(trims[-1] - trims[21])[:2].min() > 1e-3  # and goes on once the poses move again
+    assert np.abs(trims[22] - trims[21])[:2].min() > 1e-3  # and goes on once the poses move again
 
 
 def test_a_trim_that_cannot_work_is_refused():
