@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
 import pytest
 
+from harness.commands.robustness import add_parser, fault_files
 from harness.evaluate import FlightResult
 from harness.randomisation import RandomisationConfig, draw
 from harness.robustness import robustness_table
@@ -90,3 +92,14 @@ def test_randomised_collection_records_each_episodes_airframe(tmp_path):
     for d in drawn:
         assert cfg.mass_kg[0] <= d["mass_kg"] <= cfg.mass_kg[1]
         assert cfg.soc[0] <= d["soc"] <= cfg.soc[1]
+
+
+def test_robustness_flies_every_fault_file_named_whether_comma_separated_or_repeated():
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers())
+    args = parser.parse_args(["robustness", "--out", "x", "--faults", "a.toml", "--faults", "b.toml, c.toml"])
+    assert fault_files(args.faults) == [Path("a.toml"), Path("b.toml"), Path("c.toml")]
+    everything = fault_files(parser.parse_args(["robustness", "--out", "x"]).faults)
+    assert everything == sorted((ROOT / "scenarios" / "faults").glob("*.toml")) and len(everything) > 5
+    with pytest.raises(ValueError, match="no fault scenario files"):
+        fault_files([" , "])

@@ -14,17 +14,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("robustness", help="fly the fault scenarios and write the robustness table",
                        description=__doc__)  # fmt: skip
     add_flight_options(p)
-    p.add_argument("--faults", default="", help="fault scenario files, comma separated (default: scenarios/faults/*)")
+    p.add_argument(
+        "--faults",
+        action="append",
+        metavar="FILES",
+        help="fault scenario files, comma separated, or the option repeated (default: scenarios/faults/*)",
+    )
     p.add_argument("--setting", default="yaw_off", help="setting(s) of the base file, comma separated")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    configs = configs_of(args)
-    files = ([Path(f.strip()) for f in args.faults.split(",") if f.strip()] if args.faults
-             else sorted((data_dir("scenarios") / "faults").glob("*.toml")))  # fmt: skip
+def fault_files(groups: list[str] | None) -> list[Path]:
+    """The files of every --faults given (each comma separated), or every file of scenarios/faults/."""
+    files = [Path(f.strip()) for group in groups or [] for f in group.split(",") if f.strip()]
+    if groups is None:
+        files = sorted((data_dir("scenarios") / "faults").glob("*.toml"))
     if not files:
         raise ValueError("no fault scenario files")
+    return files
+
+
+def run(args: argparse.Namespace) -> int:
+    configs = configs_of(args)
+    files = fault_files(args.faults)
     settings = [s.strip() for s in args.setting.split(",") if s.strip()]
     jobs = narrow(fault_jobs(files, settings, configs, args.controller, args.repeat, args.seed, None, args.time_limit),
                   args)  # fmt: skip
