@@ -26,9 +26,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def fault_files(groups: list[str] | None) -> list[Path]:
     """The files of every --faults given (each comma separated), or every file of scenarios/faults/."""
-    files = [Path(f.strip()) for group in groups or [] for f in group.split(",") if f.strip()]
     if groups is None:
         files = sorted((data_dir("scenarios") / "faults").glob("*.toml"))
+    else:
+        files = [Path(f.strip()) for group in groups for f in group.split(",") if f.strip()]
     if not files:
         raise ValueError("no fault scenario files")
     return files
