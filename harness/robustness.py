@@ -34,9 +34,11 @@ def fault_jobs(files: list[Path], settings: list[str], configs: list[str], contr
 
 
 def robustness_table(results: list[FlightResult]) -> str:
-    rows: dict[tuple[str, str, float], list[FlightResult]] = {}
+    # Keyed by the level as printed: a fault-free flight's level is NaN, and NaNs that came back from different
+    # worker processes are different objects, each unequal to the others, so they would each get a row.
+    rows: dict[tuple[str, str, str], list[FlightResult]] = {}
     for r in results:
-        rows.setdefault((r.config, r.fault, r.level), []).append(r)
+        rows.setdefault((r.config, r.fault, "–" if math.isnan(r.level) else f"{r.level:g}"), []).append(r)
     lines = [
         "| Config | Fault | Level | Flights | Success | Final error (cm) | Hit wall | Disarmed | Errors |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -47,7 +49,7 @@ def robustness_table(results: list[FlightResult]) -> str:
                                 (("hit_wall", False), ("disarmed", False), ("error", "")))  # fmt: skip
         flag = lambda n: f"**{n}** ⚠" if n else "0"  # noqa: E731 - a one-line formatter
         lines.append(
-            f"| {config} | {fault or 'none (fault-free)'} | {'–' if math.isnan(level) else f'{level:g}'} | {len(rs)} "
+            f"| {config} | {fault or 'none (fault-free)'} | {level} | {len(rs)} "
             f"| {100 * len(ok) / len(rs):.0f}% | {_mean_std([r.final_position_error_cm for r in ok])} "
             f"| {flag(walls)} | {flag(disarms)} | {flag(errs)} |"
         )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 from pathlib import Path
 
@@ -57,6 +58,9 @@ def test_the_robustness_table_counts_and_flags_walls_and_disarms():
                        disarmed=True)  # fmt: skip
     table = robustness_table([free, hit])
     assert "| none (fault-free) | – | 1 | 100% | 5.00 ± 0.00 |" in table
+    # Fault-free flights flown by other worker processes each bring their own NaN level: still one row.
+    more = [dataclasses.replace(free, pair=k, level=float("nan")) for k in range(1, 3)]
+    assert "| none (fault-free) | – | 3 | 100% | 5.00 ± 0.00 |" in robustness_table([free, *more, hit])
     assert "| serial_silent | 1 | 1 | 0% | – | **1** ⚠ | **1** ⚠ | 0 |" in table
 
 
