@@ -16,6 +16,7 @@ from harness.airframe import Overrides, load_airframe, mass_properties
 from harness.faults import FaultSpec, Injector
 from harness.sim import Start
 from harness.world import LockstepClock, World, WorldConfig
+from learner.controller import TrimConfig
 from learner.devices import DeviceConfig, open_devices
 from learner.loop import FlightError, LoopConfig, OnboardLoop, StepRecord
 from learner.onboard import HOVER_HEIGHT_M, make_controller
@@ -35,6 +36,15 @@ def random_floor_start(rng: np.random.Generator, yaw_enabled: bool, margin_m: fl
     half = 1.5 - margin_m
     yaw = rng.uniform(-math.pi, math.pi) if yaw_enabled else rng.integers(0, 4) * math.pi / 2
     return Start(position_m=(rng.uniform(-half, half), rng.uniform(-half, half), None), rpy_rad=(0.0, 0.0, yaw))
+
+
+def room_trim(trim: TrimConfig, world: WorldConfig) -> TrimConfig:
+    """The goal trim told the walls, the foil band and the ToF cone that this world has, as a user tells the
+    real drone's in [loop.trim.room]: its ToF position is measured against those walls."""
+    cage = world.sim.cage
+    low, high = zip(*cage.bounds, strict=True)
+    room = replace(trim.room, low_m=low, high_m=high, foil_top_m=cage.foil_top_m, fov_deg=world.tof.fov_deg)
+    return replace(trim, room=room)
 
 
 def fly(
@@ -70,8 +80,10 @@ def fly(
     clock = LockstepClock(world)
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    loop.controller = injector.wrap_controller(make_controller(controller, loop.buffers, loop_config.limits, seed,
-                                                                 loop_config.trim))  # fmt: skip
+    trim = room_trim(loop_config.trim, wc)
+    loop.controller = injector.wrap_controller(
+        make_controller(controller, loop.buffers, loop_config.limits, seed, trim, loop.layout)
+    )
     try:
         identity, records = loop.mission(seconds, goal, on_step=on_step, land=land)
     except FlightError:

@@ -16,9 +16,10 @@ mean action unless `sample` is set (then seeded, so a run is reproducible).
 The goal trim (TrimConfig) is integral action around the policy, and not the paper's: the policy is a
 static map from state and goal to action, so the few centimetres by which its model is wrong show as a steady
 offset at the goal, which it has no state to integrate away. Near the goal, while the drone hovers nearly still,
-the trim integrates the offset between a position (the measured mocap position, or the filter's readout) and
-the goal, and moves the goal the policy is given against it. It holds while the position is missing or
-frozen. `source = "off"` flies the policy alone, as the paper did.
+the trim integrates the offset between a position and the goal, and moves the goal the policy is given against
+it. The position is measured where the configuration can: the mocap position, or for the LiDAR rows the one
+that the ToF ranges fix in the room's walls (learner.tof_position); else the filter's readout. It holds while
+the position is missing or frozen. `source = "off"` flies the policy alone, as the paper did.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ from learner.episode import CHANNELS, SUB_ACTIONS, atomic_write
 from learner.mbac import AgentConfig, Policy
 from learner.preprocess import mocap_position
 from learner.streams import STEP_S
+from learner.tof_layout import TofLayout
+from learner.tof_position import RoomConfig, TofLocator, observed
 from learner.vld import TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal, relative_goal_dim
 
 CHECKPOINT_KIND = "flyhil-controller-v1"
@@ -53,18 +56,20 @@ class Controller(Protocol):
         ...
 
 
-TRIM_SOURCES = ("auto", "mocap", "readout", "off")
+TRIM_SOURCES = ("auto", "mocap", "tof", "readout", "off")
 
 
 @dataclasses.dataclass(frozen=True)
 class TrimConfig:
     """[loop.trim]: the goal trim of the learnt controller (see the module's docstring)."""
 
-    source: str = "auto"  # "mocap" | "readout" | "off"; "auto": mocap where the configuration sees it, else readout
+    # "mocap" | "tof" | "readout" | "off"; "auto": the first of mocap, tof and readout the controller can use
+    source: str = "auto"
     gain_per_s: float = 1.0  # trim per second per metre of offset: a time constant of about a second
     radius_m: float = 0.3  # integrates only this close to the goal, so the approach winds nothing up
     still_mps: float = 0.1  # and only this slow: a steady offset, not a swing that the integral would feed
     limit_m: float = 0.2  # per axis
+    room: RoomConfig = dataclasses.field(default_factory=RoomConfig)  # the walls that "tof" measures against
 
     def __post_init__(self) -> None:
         if self.source not in TRIM_SOURCES:
@@ -117,6 +122,7 @@ class LearntController:
         seed: int = 0,
         readout: torch.nn.Module | None = None,
         trim: TrimConfig | None = None,
+        tof_layout: TofLayout | None = None,
     ):
         self.filter, self.policy = filt.eval(), policy.eval()
         self.readout = readout.eval() if readout is not None else None
@@ -124,13 +130,19 @@ class LearntController:
         self.obs_slices = obs_slices
         trim = trim or TrimConfig()
         source = trim.source
+        has_tof = "lidar" in data.streams and tof_layout is not None
+        unusable = {  # each source, and why this controller cannot use it
+            "mocap": "" if "mocap_pose" in data.streams else f"its configuration sees no mocap ({data.streams})",
+            "tof": "" if has_tof else f"it needs the LiDAR ({data.streams}) and the drone's ToF layout",
+            "readout": "" if readout is not None else "it has no readout (its model has no relative_goal)",
+            "off": "",
+        }
         if source == "auto":
-            source = "mocap" if "mocap_pose" in data.streams else "readout" if readout is not None else "off"
-        if source == "mocap" and "mocap_pose" not in data.streams:
-            raise ValueError(f"trim source 'mocap': this controller's configuration sees no mocap ({data.streams})")
-        if source == "readout" and readout is None:
-            raise ValueError("trim source 'readout': this controller has no readout (its model has no relative_goal)")
+            source = next(s for s, why in unusable.items() if not why)
+        if unusable[source]:
+            raise ValueError(f"trim source {source!r}: {unusable[source]}")
         self.trim_cfg, self.trim_source = trim, source
+        self.locator = TofLocator(tof_layout, trim.room) if source == "tof" else None
         self.columns = obs_columns(obs_slices, data.streams)
         self.obs_width = max(stop for _, stop in obs_slices.values())
         self.reset(np.array([0, 0, 1, 1, 0, 0, 0], np.float32))
@@ -144,7 +156,7 @@ class LearntController:
         self.older: np.ndarray | None = None  # committed[0] of the previous call: actions[t-2]
         self.trim, self.trim_goal = np.zeros(3), np.asarray(goal, np.float64).copy()
         self.last_position = np.full(3, np.nan)  # the trim's position one step ago
-        self.last_pose: np.ndarray | None = None  # and the mocap columns it came from
+        self.last_measured: np.ndarray | None = None  # and the mocap or ToF columns it came from
 
     @torch.no_grad()
     def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -194,15 +206,15 @@ class LearntController:
         if not np.array_equal(goal, self.trim_goal):
             self.trim, self.trim_goal = np.zeros(3), goal.astype(np.float64)
         frozen = False
-        if self.trim_source == "mocap":
-            pose = obs_step[slice(*self.obs_slices["mocap_pose"])]
-            # A tracker that repeats its poses to the bit has frozen (a real one's noise, a few tenths of a
-            # millimetre, never does): its position would read as a drone hovering perfectly still.
-            frozen = self.last_pose is not None and np.array_equal(pose, self.last_pose)
-            self.last_pose = pose.copy()
-            position = mocap_position(pose)
-        else:
+        if self.trim_source == "readout":
             position = feat[0, :3].numpy().astype(np.float64)
+        else:
+            measured = obs_step[slice(*self.obs_slices["mocap_pose" if self.trim_source == "mocap" else "lidar"])]
+            # A tracker or a ToF ring that repeats its readings to the bit has frozen (a real one's noise, a few
+            # tenths of a millimetre, never does): its position would read as a drone hovering perfectly still.
+            frozen = self.last_measured is not None and np.array_equal(measured, self.last_measured)
+            self.last_measured = measured.copy()
+            position = mocap_position(measured) if self.trim_source == "mocap" else self._tof_position(obs_step, feat)
         offset, speed = position - goal[:3], np.linalg.norm(position - self.last_position) / STEP_S
         self.last_position = position
         cfg = self.trim_cfg
@@ -210,6 +222,14 @@ class LearntController:
         if not frozen and np.linalg.norm(offset) <= cfg.radius_m and speed <= cfg.still_mps:
             self.trim = np.clip(self.trim + cfg.gain_per_s * STEP_S * offset, -cfg.limit_m, cfg.limit_m)
         return np.concatenate([goal[:3] - self.trim, goal[3:]])
+
+    def _tof_position(self, obs_step: np.ndarray, feat: torch.Tensor | None) -> np.ndarray:
+        """The position the ToF ranges fix, from the last one (or the readout, or the room's centre)."""
+        start = self.last_position
+        if not np.all(np.isfinite(start)):
+            room = self.trim_cfg.room
+            start = feat[0, :3].numpy() if feat is not None else (np.add(room.low_m, room.high_m) / 2)
+        return self.locator.locate(*observed(obs_step, self.obs_slices), start)
 
     def _initialise(self) -> None:
         """Initial state from the window, then filter steps through it (the paper's onboard start)."""
@@ -221,9 +241,10 @@ class LearntController:
         self.window_obs, self.window_acts = [], []
 
 
-def load_controller(path: str | Path, sample: bool = False, seed: int = 0, trim: TrimConfig | None = None
-                    ) -> LearntController:  # fmt: skip
-    """The onboard controller from a checkpoint written by `flyhil train` (controller.pt)."""
+def load_controller(path: str | Path, sample: bool = False, seed: int = 0, trim: TrimConfig | None = None,
+                    tof_layout: TofLayout | None = None) -> LearntController:  # fmt: skip
+    """The onboard controller from a checkpoint written by `flyhil train` (controller.pt); `tof_layout`, the
+    drone's ToF mounts, lets the LiDAR configurations' goal trim measure its position."""
     ckpt = torch.load(Path(path), map_location="cpu", weights_only=True)
     if ckpt.get("kind") != CHECKPOINT_KIND:
         raise ValueError(f"{path}: not a controller checkpoint (kind {ckpt.get('kind')!r}, need {CHECKPOINT_KIND})")
@@ -239,4 +260,4 @@ def load_controller(path: str | Path, sample: bool = False, seed: int = 0, trim:
         readout.load_state_dict(ckpt["readout"])
     policy = Policy(vld_cfg.z_dim + vld_cfg.s_dim, GOAL_DIM + relative_goal_dim(vld_cfg), agent_cfg)
     policy.load_state_dict(ckpt["policy"])
-    return LearntController(filt, policy, data_cfg, obs_slices, sample, seed, readout, trim)
+    return LearntController(filt, policy, data_cfg, obs_slices, sample, seed, readout, trim, tof_layout)

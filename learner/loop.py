@@ -105,7 +105,7 @@ class OnboardLoop:
         self.msp = MspClient(devices.fc)
         self.buffers = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
         self.raw: dict[str, list[np.ndarray]] = {name: [] for name in STREAMS} | {"rc": []}
-        layout = read_layout(devices.tof_layout) if devices.tof_layout is not None else None
+        self.layout = layout = read_layout(devices.tof_layout) if devices.tof_layout is not None else None
         directions = np.array([m.direction for m in layout.sensors]) if layout is not None else None
         self.pre = Preprocessor(config.config, directions)
         self.shaper = CommandShaper(config.limits)

@@ -14,27 +14,32 @@ import argparse
 import importlib
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from learner.clock import WallClock
+from learner.config import from_toml
 from learner.control import ControlLimits
 from learner.controller import TRIM_SOURCES, TrimConfig
 from learner.devices import load_device_config, open_devices
 from learner.loop import FlightError, LoopConfig, OnboardLoop
 from learner.pid import ExplorationConfig, PidController
 from learner.streams import CONFIGS
+from learner.tof_layout import TofLayout
 
 HOVER_HEIGHT_M = 1.0  # the goal is this far above the marker (the scenarios' hover_height_m)
 
 
-def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int, trim: TrimConfig | None = None):
+def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int, trim: TrimConfig | None = None,
+                    tof_layout: TofLayout | None = None):  # fmt: skip
     """The controller for the loop's slot (learner.controller.Controller), from its spec:
     'pid' (fly to the goal), 'explore' (the PID chasing random targets), 'package.module:Class' (any class
     with the Controller methods, built without arguments) or the path of a learnt controller's checkpoint.
     The PID reads the loop's stream `buffers`; every other controller sees only what the loop hands it.
-    `trim`: a learnt controller's goal trim (learner.controller.TrimConfig; by default its defaults)."""
+    `trim`: a learnt controller's goal trim (learner.controller.TrimConfig; by default its defaults), which for
+    the LiDAR configurations measures the position from the ToF ranges where `tof_layout` gives the mounts."""
     if spec in ("pid", "explore"):
         exploration = ExplorationConfig() if spec == "explore" else None
         return PidController(buffers, limits=limits, explore=exploration, seed=seed)
@@ -43,7 +48,7 @@ def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int, 
         return getattr(importlib.import_module(module), name)()
     from learner.controller import load_controller
 
-    return load_controller(spec, seed=seed, trim=trim)
+    return load_controller(spec, seed=seed, trim=trim, tof_layout=tof_layout)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,14 +62,18 @@ def main(argv: list[str] | None = None) -> int:
                     help="the goal marker; the drone hovers 1 m above it")  # fmt: skip
     ap.add_argument("--yaw", choices=("off", "on"), default="off")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--trim", choices=TRIM_SOURCES, default="auto", help="a learnt controller's goal trim")
+    ap.add_argument("--trim", choices=TRIM_SOURCES, help="a learnt controller's goal trim source (default: auto)")
+    ap.add_argument("--trim-config", type=Path, metavar="TOML",
+                    help="a file whose [trim] table sets the goal trim, as [trim.room]: the cage")  # fmt: skip
     args = ap.parse_args(argv)
+    trim = from_toml(TrimConfig, args.trim_config, "trim") if args.trim_config else TrimConfig()
     loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"),
-                             trim=TrimConfig(source=args.trim))  # fmt: skip
+                             trim=replace(trim, source=args.trim or trim.source))  # fmt: skip
     devices = open_devices(load_device_config(args.devices), tof=loop_config.uses_tof)
     clock = WallClock()
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    loop.controller = make_controller(args.controller, loop.buffers, loop_config.limits, args.seed, loop_config.trim)
+    loop.controller = make_controller(args.controller, loop.buffers, loop_config.limits, args.seed, loop_config.trim,
+                                      loop.layout)  # fmt: skip
     goal = np.array([*args.goal[:2], args.goal[2] + HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
     try:
         identity, records = loop.mission(args.seconds, goal)

@@ -44,13 +44,17 @@ def normalise(x: np.ndarray, lo, hi) -> np.ndarray:
     return np.clip(2.0 * (np.asarray(x, dtype=np.float64) - lo) / (np.asarray(hi) - lo) - 1.0, -1.0, 1.0)
 
 
+def denormalise(x: np.ndarray, lo, hi) -> np.ndarray:
+    """normalise undone (within the limits; a clipped value stays at its limit)."""
+    return lo + (np.asarray(x, dtype=np.float64) + 1.0) / 2.0 * (np.asarray(hi) - lo)
+
+
 def mocap_position(pose_columns: np.ndarray) -> np.ndarray:
     """The cage-frame position (3,) of the newest sample in an observation's mocap_pose columns: the
     preprocessor's mapping undone, for what onboard needs the measured position itself (clipped, as the
     observation is, at POSITION_LIMITS)."""
     newest = np.asarray(pose_columns, dtype=np.float64)[-POSE_FEATURES:]
-    lo, hi = POSITION_LIMITS
-    x, y, z = lo + (newest[:3] + 1.0) / 2.0 * (hi - lo)
+    x, y, z = denormalise(newest[:3], *POSITION_LIMITS)
     yaw = math.atan2(newest[4], newest[3])  # the rotation's first column: r[1, 0], r[0, 0]
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([c * x - s * y, s * x + c * y, z])

@@ -1,0 +1,139 @@
+"""Where the drone is in a box-shaped room, from its ToF ranges, its attitude and its yaw: the LiDAR rows'
+measured position, for what onboard needs a position itself (the goal trim; see learner.controller).
+
+A VL53L1X reports the nearest surface inside its cone (27 degrees). Facing a plane at distance h along the
+plane's normal, with its boresight theta from that normal, the nearest point in the cone lies
+max(theta - half angle, 0) from the normal, so the sensor reads h / cos(that). In a box the sensor reads the
+nearest of its six planes that way. Each h is linear in the drone's position, so the ranges fix the position
+by least squares, once the attitude fixes which way each sensor looks. The plane each sensor sees, and the
+sensors that do not fit (an out-of-range reading, an obstacle), are taken from the previous iteration's fit.
+
+The walls return light reliably only on their foil, which ends at 1.2 m (the paper: "the visible foil at the
+walls", below which it flew). Above it the netting is too dark to see from afar, and a sensor looking at it
+reads the foil further down, or nothing: such a sensor is left out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from learner.preprocess import LIMITS, denormalise
+from learner.tof_layout import TofLayout
+
+
+@dataclass(frozen=True)
+class RoomConfig:
+    """[loop.trim.room]: the walls, floor and ceiling the ToF sensors see, metres in the cage frame (x east, y
+    north, z up, the floor at 0). The defaults are the paper's 3.0 x 3.0 x 2.4 m cage."""
+
+    low_m: tuple[float, float, float] = (-1.5, -1.5, 0.0)
+    high_m: tuple[float, float, float] = (1.5, 1.5, 2.4)
+    fov_deg: float = 27.0  # the sensors' cone, full angle
+    max_range_m: float = 3.5  # a reading at or beyond this is no target
+    foil_top_m: float = 1.2  # the walls' foil band ends here; above it they are dark netting
+    # How far a sensor sees each surface looking square at it, and by sqrt(cos) of the slant less (Lambertian):
+    # 3.5 m on the foil (88 %, the long mode's range at a 50 ms budget), sqrt(reflectance / 0.88) of that else.
+    foil_reach_m: float = 3.5
+    netting_reach_m: float = 1.18
+    floor_reach_m: float = 2.04
+    ceiling_reach_m: float = 2.04
+    outlier_m: float = 0.05  # a sensor this far from the fit is left out of the next one
+
+    def __post_init__(self) -> None:
+        if not all(lo < hi for lo, hi in zip(self.low_m, self.high_m, strict=True)):
+            raise ValueError(f"room low_m {self.low_m} must be below high_m {self.high_m} on every axis")
+        if not (0.0 < self.fov_deg < 180.0 and self.max_range_m > 0.0 and self.outlier_m > 0.0):
+            raise ValueError(f"room fov_deg, max_range_m and outlier_m out of range: {self}")
+
+
+def body_to_room(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """The rotation from the FLU body to the room (z-y-x Euler angles; Betaflight's roll + is right wing down and
+    its pitch + nose down, which are FLU's positive rotations about x and y)."""
+    cr, sr, cp, sp = math.cos(roll_rad), math.sin(roll_rad), math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+class TofLocator:
+    """Least-squares position from one set of ranges (the module's docstring)."""
+
+    def __init__(self, layout: TofLayout, room: RoomConfig | None = None, iterations: int = 6) -> None:
+        self.room = room or RoomConfig()
+        self.mounts = np.array([m.position_m for m in layout.sensors], np.float64)  # (n, 3) body
+        self.directions = np.array([m.direction for m in layout.sensors], np.float64)
+        self.iterations = iterations
+        self.bounds = np.array([self.room.low_m, self.room.high_m], np.float64)
+
+    def predict(self, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each sensor's range (n,) at `position`, and its gradient (n, 3) in the position. NaN where the sensor
+        sees no plane, or a nearer plane is too far or too slanted to return light: it may then read a point
+        of that plane off the nearest one, which this model does not place."""
+        room = self.room
+        origins = position + self.mounts @ rotation.T  # (n, 3)
+        bores = self.directions @ rotation.T
+        half = math.radians(room.fov_deg) / 2
+        best = np.full(len(origins), np.inf)
+        grad = np.zeros((len(origins), 3))
+        hidden = np.full(len(origins), np.inf)  # the nearest plane that returns too little light
+        # The six planes: on side +1 the high one of each axis (reached along +axis), on side -1 the low one.
+        for side, bound in ((1.0, self.bounds[1]), (-1.0, self.bounds[0])):
+            h = side * (bound - origins)  # (n, 3): each sensor's distance to the plane of each axis
+            for axis in range(3):
+                cos_theta = float(side) * bores[:, axis]
+                theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
+                off = np.maximum(theta - half, 0.0)  # the nearest ray's angle from the plane's normal
+                with np.errstate(divide="ignore"):
+                    r = np.where(off < math.pi / 2 - 1e-6, h[:, axis] / np.cos(off), np.inf)
+                if axis == 2:
+                    reach = room.ceiling_reach_m if side > 0 else room.floor_reach_m
+                else:
+                    # The nearest ray leans from the wall's (level) normal towards the boresight, by off of theta.
+                    rise = np.where(theta > half, np.sin(off) / np.maximum(np.sin(theta), 1e-12), 0.0) * bores[:, 2]
+                    with np.errstate(invalid="ignore"):  # inf * 0 where the wall is out of sight
+                        on_foil = origins[:, 2] + r * rise <= room.foil_top_m
+                    reach = np.where(on_foil, room.foil_reach_m, room.netting_reach_m)
+                seen = r <= reach * np.sqrt(np.cos(np.minimum(off, math.pi / 2)))
+                closer = seen & (r < best)
+                best = np.where(closer, r, best)
+                grad[closer] = 0.0
+                grad[closer, axis] = -side / np.cos(off[closer])
+                hidden = np.where(~seen & (r < hidden), r, hidden)
+        return np.where(hidden < best, np.nan, best), grad
+
+    def locate(self, ranges_m: np.ndarray, rotation: np.ndarray, start: np.ndarray) -> np.ndarray:
+        """The position (3,) whose predicted ranges fit `ranges_m` best, from `start`; NaN where under four
+        sensors fit, or they leave an axis undetermined. Each iteration fits the sensors within a tolerance
+        of the last fit, halved each time down to `outlier_m`: a far start first moves by every sensor."""
+        ranges_m = np.asarray(ranges_m, np.float64)
+        usable = np.isfinite(ranges_m) & (ranges_m < self.room.max_range_m)
+        p = np.clip(np.asarray(start, np.float64), self.bounds[0], self.bounds[1])
+        tolerance = np.inf
+        for k in range(self.iterations):
+            r, g = self.predict(p, rotation)
+            with np.errstate(invalid="ignore"):
+                use = usable & (np.abs(ranges_m - r) <= tolerance)
+            if use.sum() < 4 or np.linalg.matrix_rank(g[use]) < 3:
+                return np.full(3, np.nan)
+            dp, *_ = np.linalg.lstsq(g[use], ranges_m[use] - r[use], rcond=None)
+            p = p + dp
+            tolerance = max(self.room.outlier_m, 0.4 / 2**k)
+        return p
+
+
+def observed(obs_step: np.ndarray, obs_slices: dict[str, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    """What the locator needs, read back from a LiDAR configuration's observation (learner.preprocess): the
+    step's filtered ranges (metres, 24) and the body's rotation at the newest attitude and compass samples."""
+    column = {name: obs_step[slice(*obs_slices[name])] for name in ("lidar", "imu_attitude", "compass")}
+    ranges = denormalise(column["lidar"], *LIMITS["lidar_range_m"])
+    roll, pitch, _ = np.radians(denormalise(column["imu_attitude"][-3:], *LIMITS["attitude_deg"]))
+    yaw = float(denormalise(column["compass"][-1], *LIMITS["yaw_rad"]))
+    return ranges, body_to_room(float(roll), float(pitch), yaw)

@@ -1,0 +1,182 @@
+"""The ToF position fix (learner.tof_position), against the harness's own optics and in a closed-loop flight,
+and the LiDAR configurations' goal trim that uses it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from harness.cage import euler_to_quat
+from harness.flight import fly
+from harness.i2c import EmulatedLines, I2CBus
+from harness.sim import Start
+from harness.tof.layout import load_layout
+from harness.tof.model import TofModelConfig, range_once
+from harness.tof.registers import RANGECOMPLETE
+from harness.tof.ring import TofRing, quat_to_matrix
+from harness.tof.vl53l1x import RangingSetup
+from learner.config import from_toml
+from learner.controller import LearntController, TrimConfig
+from learner.data import ACT_DIM, GOAL_DIM
+from learner.loop import LoopConfig
+from learner.mbac import AgentConfig, Policy
+from learner.preprocess import Preprocessor
+from learner.streams import STEP_S, STREAMS, StreamBuffer, assemble
+from learner.tof_position import RoomConfig, TofLocator, body_to_room, observed
+from learner.train import load_config
+from learner.vld import Filter, VLDConfig
+
+LAYOUT = load_layout()
+LONG_50MS = RangingSetup("long", 0.05, sigma_thresh_mm=90.0, min_signal_mcps=1.0)  # as tests/test_tof_model.py
+QUIET = TofModelConfig(noise_floor_mm=0.0, noise_mm_per_m=0.0, offset_sigma_mm=0.0)
+
+
+def emulated_ranges(position, roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """What the harness's 24 noise-free VL53L1X report from this pose: NaN where the status is not valid."""
+    bus = I2CBus()
+    ring = TofRing(bus, EmulatedLines(bus, 24), LAYOUT, QUIET)
+    ring.set_pose(tuple(position), euler_to_quat(roll, pitch, yaw))
+    out = []
+    for i in range(len(LAYOUT.sensors)):
+        r = range_once(ring.scene, *ring.rays(i), LONG_50MS, 0.0, np.random.default_rng(0))
+        out.append(r.range_mm / 1000 if r.raw_status == RANGECOMPLETE else math.nan)
+    return np.array(out)
+
+
+@given(st.floats(-math.pi, math.pi), st.floats(-0.2, 0.2), st.floats(-0.2, 0.2))
+def test_body_to_room_is_the_harness_attitude(yaw, roll, pitch):
+    """Betaflight's roll (right wing down) and pitch (nose down) are the FLU body's rotations about x and y."""
+    np.testing.assert_allclose(body_to_room(roll, pitch, yaw), quat_to_matrix(euler_to_quat(roll, pitch, yaw)),
+                               atol=1e-12)  # fmt: skip
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.floats(-1.1, 1.1), st.floats(-1.1, 1.1), st.floats(0.5, 1.9), st.floats(-math.pi, math.pi),
+    st.floats(-0.15, 0.15), st.floats(-0.15, 0.15),
+    st.tuples(*[st.floats(-0.2, 0.2)] * 3),
+)  # fmt: skip
+def test_the_emulated_sensors_ranges_fix_the_position(x, y, z, yaw, roll, pitch, start_off):
+    """Anywhere in the cage 40 cm from the walls, at any heading and a tilt of up to 8.6 degrees, from a start
+    up to 35 cm off: below the walls' foil (1.2 m) the fix lies within 1 cm of the truth, though the harness's
+    cone is a fan of 49 rays where the locator's is continuous. Above it, where the far walls' netting returns
+    no light, the fix is as good or there is none: never a wrong one."""
+    truth = np.array([x, y, z])
+    ranges = emulated_ranges(truth, roll, pitch, yaw)
+    fix = TofLocator(LAYOUT).locate(ranges, body_to_room(roll, pitch, yaw), truth + np.array(start_off))
+    if z > 1.1 and np.isnan(fix).all():
+        return
+    assert np.linalg.norm(fix - truth) < 0.01
+
+
+def test_too_few_ranges_fix_nothing():
+    ranges = emulated_ranges((0.2, 0.3, 1.0), 0.0, 0.0, 0.5)
+    ranges[:21] = math.nan
+    assert np.isnan(TofLocator(LAYOUT).locate(ranges, body_to_room(0.0, 0.0, 0.5), np.zeros(3))).all()
+
+
+def test_a_room_that_cannot_be_is_refused():
+    with pytest.raises(ValueError, match="below high_m"):
+        RoomConfig(low_m=(0.0, 0.0, 0.0), high_m=(1.0, -1.0, 1.0))
+
+
+@pytest.fixture(scope="module")
+def pid_lidar_flight():
+    goal = np.array([0.6, -0.7, 1.3, 1.0, 0.0, 0.0, 0.0])
+    return fly("pid", LoopConfig(config="lidarvel"), Start(position_m=(0.0, 0.0, None)), goal, 6.0, seed=5)
+
+
+def test_in_a_closed_loop_flight_the_observation_fixes_the_position(pid_lidar_flight):
+    """The PID flies LiDARVel to a hover through the emulated FC, ToF ring and mocap. From each observation,
+    as the onboard loop made it (the ranges' moving average, MSP attitude, the compass), the fix follows the
+    tracker's truth once the drone is in the air: within 2 cm at the median over the last 3 s of hover, where
+    the ranges' noise (5 mm per metre) and each part's offset (5 mm) stay."""
+    flight = pid_lidar_flight
+    locator = TofLocator(LAYOUT)
+    slices = flight.loop.pre.slices
+    start = np.array([0.0, 0.0, 1.0])
+    errors = []
+    for r in flight.records:
+        fix = locator.locate(*observed(r.obs, slices), start)
+        if np.isfinite(fix).all():
+            start = fix
+        if r.t_s > flight.records[-1].t_s - 3.0:
+            errors.append(np.linalg.norm(fix - r.position))
+    assert np.median(errors) < 0.02 and max(errors) < 0.05
+
+
+# -- the goal trim on the ToF fix -------------------------------------------------------------------------
+GOAL = np.array([0.3, -0.2, 1.0, 1.0, 0.0, 0.0, 0.0])
+DIRECTIONS = np.array([m.direction for m in LAYOUT.sensors])
+
+
+def lidar_hover(position, steps: int, seed: int = 0) -> tuple[list[np.ndarray], dict[str, tuple[int, int]]]:
+    """`steps` LiDARVel observations of a drone hovering level at `position`, facing +x (the harness's noise-free
+    ranges with 2 mm of noise each step, through the onboard preprocessing), and the observation's slices."""
+    rng, pre = np.random.default_rng(seed), Preprocessor("lidarvel", DIRECTIONS)
+    ranges = emulated_ranges(position, 0.0, 0.0, 0.0)
+    out = []
+    for k in range(steps):
+        bufs = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
+        t0 = k * STEP_S
+        for j in range(8):
+            t = t0 + 0.009 * (j + 1)
+            bufs["compass"].push(t, [0.0])
+            bufs["imu_attitude"].push(t, [0.0, 0.0, 0.0])
+            bufs["imu_acc"].push(t, [0.0, 0.0, 1.0])
+        bufs["lidar"].push(t0 + STEP_S, list(ranges + rng.normal(0.0, 0.002, ranges.size)))
+        bufs["battery"].push(t0 + 0.05, [16.0])
+        bufs["goal"].push(t0 + 0.07, list(GOAL))
+        out.append(pre(assemble(bufs, "lidarvel", t0 + STEP_S)))
+    return out, pre.slices
+
+
+def lidar_controller(obs_width: int, slices, tof_layout=LAYOUT, source: str = "auto") -> LearntController:
+    torch.manual_seed(0)
+    cfg = VLDConfig(z_dim=5, s_dim=3, bases=3, hidden=(16,), init_window=3, h_dim=4)
+    filt = Filter(cfg, obs_dim=obs_width, act_dim=ACT_DIM)
+    policy = Policy(cfg.z_dim + cfg.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
+    data = load_config("lidarvel").data
+    return LearntController(filt, policy, data, slices, trim=TrimConfig(source=source), tof_layout=tof_layout)
+
+
+def test_the_lidar_goal_trim_integrates_the_offset_the_ranges_measure_and_holds_while_they_repeat():
+    """Hovering 8 cm off the goal in x (and less in y and z), the trim integrates the offset of the ToF fix: from
+    the second step with a filter state (the fourth), gain * 72 ms * offset a step, to the millimetre of the
+    ranges' noise. A ring that repeats its readings to the bit (a stalled bus) reads as perfectly still: the
+    trim holds through it."""
+    offset = np.array([0.08, -0.05, 0.03])
+    live, slices = lidar_hover(GOAL[:3] + offset, 30)
+    ctrl = lidar_controller(live[0].size, slices)
+    assert ctrl.trim_source == "tof"
+    ctrl.reset(GOAL)
+    trims = []
+    for obs in [*live[:20], *[live[19]] * 6, *live[20:]]:
+        ctrl.act(obs, np.zeros((2, 8, 4), np.float32), GOAL)
+        trims.append(ctrl.trim.copy())
+    assert trims[19] == pytest.approx(offset * 17 * STEP_S, abs=2e-3)
+    assert all(np.array_equal(t, trims[19]) for t in trims[20:26])
+    assert trims[-1] == pytest.approx(offset * 27 * STEP_S, abs=3e-3)
+
+
+def test_a_tof_trim_needs_the_layout():
+    live, slices = lidar_hover(GOAL[:3], 1)
+    with pytest.raises(ValueError, match="ToF layout"):
+        lidar_controller(live[0].size, slices, tof_layout=None, source="tof")
+    assert lidar_controller(live[0].size, slices, tof_layout=None).trim_source == "off"  # auto: nothing to use
+
+
+def test_the_trim_and_its_room_load_from_the_onboard_programs_toml(tmp_path):
+    """`python -m learner.onboard --trim-config FILE` reads the trim and the cage it measures against."""
+    path = tmp_path / "trim.toml"
+    path.write_text('[trim]\nsource = "tof"\n[trim.room]\nlow_m = [-2.0, -1.0, 0.0]\nhigh_m = [2.0, 1.0, 3.0]\n')
+    trim = from_toml(TrimConfig, path, "trim")
+    assert trim.source == "tof" and trim.room.high_m == (2.0, 1.0, 3.0) and trim.room.foil_top_m == 1.2
+    path.write_text("[trim.room]\nceiling_m = 3.0\n")
+    with pytest.raises(ValueError, match="ceiling_m"):
+        from_toml(TrimConfig, path, "trim")
