@@ -93,21 +93,45 @@ class TofLocator:
                 off = np.maximum(theta - half, 0.0)  # the nearest ray's angle from the plane's normal
                 with np.errstate(divide="ignore"):
                     r = np.where(off < math.pi / 2 - 1e-6, h[:, axis] / np.cos(off), np.inf)
+                g = np.zeros((len(origins), 3))
+                g[:, axis] = -side / np.cos(off)
                 if axis == 2:
                     reach = room.ceiling_reach_m if side > 0 else room.floor_reach_m
+                    seen = r <= reach * np.sqrt(np.cos(np.minimum(off, math.pi / 2)))
                 else:
-                    # The nearest ray leans from the wall's (level) normal towards the boresight, by off of theta.
-                    rise = np.where(theta > half, np.sin(off) / np.maximum(np.sin(theta), 1e-12), 0.0) * bores[:, 2]
-                    with np.errstate(invalid="ignore"):  # inf * 0 where the wall is out of sight
-                        on_foil = origins[:, 2] + r * rise <= room.foil_top_m
-                    reach = np.where(on_foil, room.foil_reach_m, room.netting_reach_m)
-                seen = r <= reach * np.sqrt(np.cos(np.minimum(off, math.pi / 2)))
+                    r, g, seen = self._wall(r, g, seen_from=(origins, bores, h[:, axis], theta, off, side, axis))
                 closer = seen & (r < best)
                 best = np.where(closer, r, best)
-                grad[closer] = 0.0
-                grad[closer, axis] = -side / np.cos(off[closer])
+                grad[closer] = g[closer]
                 hidden = np.where(~seen & (r < hidden), r, hidden)
         return np.where(hidden < best, np.nan, best), grad
+
+    def _wall(self, r: np.ndarray, g: np.ndarray, seen_from: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A wall's range, gradient and visibility: its nearest point in the cone where that lies on the foil,
+        else the foil's top edge straight below it, where that lies in the cone (a near-level sensor just above
+        the foil reads that edge), else the netting's nearest point if it is near enough to see."""
+        origins, bores, h, theta, off, side, axis = seen_from
+        room = self.room
+        half = math.radians(room.fov_deg) / 2
+        cos_off = np.cos(np.minimum(off, math.pi / 2))
+        # The nearest ray leans from the wall's (level) normal towards the boresight: its height component.
+        rise = np.where(theta > half, np.sin(off) / np.maximum(np.sin(theta), 1e-12), 0.0) * bores[:, 2]
+        with np.errstate(invalid="ignore"):  # inf * 0 where the wall is out of sight
+            on_foil = origins[:, 2] + r * rise <= room.foil_top_m
+            drop = origins[:, 2] - room.foil_top_m  # the sensor's height over the foil's top
+            level = r * np.sqrt(1.0 - rise**2)  # how far the nearest point lies, level
+            r_edge = np.hypot(level, drop)
+            # The edge point's angle from the boresight: its ray is the nearest ray, moved down the wall by h.
+            cos_edge = (r * np.cos(np.minimum(theta, half)) - bores[:, 2] * (drop + r * rise)) / r_edge
+            edge = ~on_foil & (cos_edge >= math.cos(half) - 1e-9)
+            edge &= r_edge <= room.foil_reach_m * np.sqrt(np.maximum(h, 0.0) / r_edge)
+            netting = ~on_foil & ~edge & (r <= room.netting_reach_m * np.sqrt(cos_off))
+        seen = (on_foil & (r <= room.foil_reach_m * np.sqrt(cos_off))) | edge | netting
+        g_edge = np.zeros_like(g)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g_edge[:, axis] = -side * level * np.sqrt(1.0 - rise**2) / (cos_off * r_edge)
+            g_edge[:, 2] = drop / r_edge
+        return np.where(edge, r_edge, r), np.where(edge[:, None], g_edge, g), seen
 
     def locate(self, ranges_m: np.ndarray, rotation: np.ndarray, start: np.ndarray) -> np.ndarray:
         """The position (3,) whose predicted ranges fit `ranges_m` best, from `start`; NaN where under four

@@ -65,13 +65,15 @@ def test_the_emulated_sensors_ranges_fix_the_position(x, y, z, yaw, roll, pitch,
     """Anywhere in the cage 40 cm from the walls, at any heading and a tilt of up to 8.6 degrees, from a start
     up to 35 cm off: below the walls' foil (1.2 m) the fix lies within 1 cm of the truth, though the harness's
     cone is a fan of 49 rays where the locator's is continuous. Above it, where the far walls' netting returns
-    no light, the fix is as good or there is none: never a wrong one."""
+    no light and a sensor reads the foil's top edge at the nearest ray of the fan that reaches it, within 3 cm,
+    or there is none: never a wrong one."""
     truth = np.array([x, y, z])
     ranges = emulated_ranges(truth, roll, pitch, yaw)
     fix = TofLocator(LAYOUT).locate(ranges, body_to_room(roll, pitch, yaw), truth + np.array(start_off))
-    if z > 1.1 and np.isnan(fix).all():
-        return
-    assert np.linalg.norm(fix - truth) < 0.01
+    if z < 1.1:
+        assert np.linalg.norm(fix - truth) < 0.01
+    else:
+        assert np.isnan(fix).all() or np.linalg.norm(fix - truth) < 0.03
 
 
 def test_too_few_ranges_fix_nothing():
