@@ -10,7 +10,8 @@ sensors that do not fit (an out-of-range reading, an obstacle), are taken from t
 
 The walls return light reliably only on their foil, which ends at 1.2 m (the paper: "the visible foil at the
 walls", below which it flew). Above it the netting is too dark to see from afar, and a sensor looking at it
-reads the foil further down, or nothing: such a sensor is left out.
+reads the foil's top edge below, where that is in its cone; the floor and ceiling are seen only so far, and
+less far at a slant. A sensor whose nearest plane it cannot see may read anything behind it: it is left out.
 """
 
 from __future__ import annotations
@@ -99,18 +100,18 @@ class TofLocator:
                     reach = room.ceiling_reach_m if side > 0 else room.floor_reach_m
                     seen = r <= reach * np.sqrt(np.cos(np.minimum(off, math.pi / 2)))
                 else:
-                    r, g, seen = self._wall(r, g, seen_from=(origins, bores, h[:, axis], theta, off, side, axis))
+                    r, g, seen = self._wall(r, g, origins, bores, h[:, axis], theta, off, side, axis)
                 closer = seen & (r < best)
                 best = np.where(closer, r, best)
                 grad[closer] = g[closer]
                 hidden = np.where(~seen & (r < hidden), r, hidden)
         return np.where(hidden < best, np.nan, best), grad
 
-    def _wall(self, r: np.ndarray, g: np.ndarray, seen_from: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A wall's range, gradient and visibility: its nearest point in the cone where that lies on the foil,
-        else the foil's top edge straight below it, where that lies in the cone (a near-level sensor just above
-        the foil reads that edge), else the netting's nearest point if it is near enough to see."""
-        origins, bores, h, theta, off, side, axis = seen_from
+    def _wall(self, r: np.ndarray, g: np.ndarray, origins: np.ndarray, bores: np.ndarray, h: np.ndarray,
+              theta: np.ndarray, off: np.ndarray, side: float, axis: int) -> tuple[np.ndarray, ...]:  # fmt: skip
+        """A wall's range, gradient and visibility (predict's names): its nearest point in the cone where that
+        lies on the foil, else the foil's top edge straight below it where that lies in the cone (a near-level
+        sensor just above the foil reads that edge), else the netting's nearest point if near enough to see."""
         room = self.room
         half = math.radians(room.fov_deg) / 2
         cos_off = np.cos(np.minimum(off, math.pi / 2))
@@ -121,7 +122,7 @@ class TofLocator:
             drop = origins[:, 2] - room.foil_top_m  # the sensor's height over the foil's top
             level = r * np.sqrt(1.0 - rise**2)  # how far the nearest point lies, level
             r_edge = np.hypot(level, drop)
-            # The edge point's angle from the boresight: its ray is the nearest ray, moved down the wall by h.
+            # The edge point's angle from the boresight: the nearest point moved down the wall to the foil's top.
             cos_edge = (r * np.cos(np.minimum(theta, half)) - bores[:, 2] * (drop + r * rise)) / r_edge
             edge = ~on_foil & (cos_edge >= math.cos(half) - 1e-9)
             edge &= r_edge <= room.foil_reach_m * np.sqrt(np.maximum(h, 0.0) / r_edge)
