@@ -3,6 +3,8 @@
 Prints one figure per line, each followed by a baseline measured in the same run:
   onboard_step_ms         median filter + policy step of the controller at batch 1, one thread (goal <= 2 ms);
                           baseline: one 2-layer 128-wide MLP forward at batch 1, the framework's per-call floor
+  tof_fix_ms              median ToF position fix of a hovering drone, as the LiDAR rows' goal trim makes one
+                          every step (learner.tof_position); baseline: the onboard step above
   model_iters_per_s       model updates (ELBO + reward, backprop through 40 steps, Adam) at batch 64;
                           baseline: a deterministic GRU of the same width trained on the same windows
   controller_iters_per_s  actor + critic updates (filter pass, the preset's 25 imagined steps, both optimisers) at
@@ -25,8 +27,11 @@ import torch
 
 from learner.controller import LearntController
 from learner.data import ACT_DIM, GOAL_DIM, Windows
+from learner.devices import layout_path
 from learner.mbac import Policy, Value, actor_gradients, agent_losses, polyak
 from learner.synthetic import flight, flights
+from learner.tof_layout import read_layout
+from learner.tof_position import TofLocator, body_to_room
 from learner.train import imagination_starts, load_config
 from learner.vld import VLD, mlp, model_loss, relative_goal_dim
 
@@ -61,6 +66,23 @@ def onboard_ms(model: VLD, policy: Policy, data, obs_slices, steps: int = 500) -
     return 1e3 * statistics.median(times[10:]), 1e3 * statistics.median(floor)
 
 
+def tof_fix_ms(steps: int = 300) -> float:
+    """Hovering within a centimetre of one point, slightly tilted: each step's ranges are the locator's own
+    prediction there plus 3 mm of noise, and each fix starts from the last, as the controller's do."""
+    locator = TofLocator(read_layout(layout_path("flyhil_quad_tof.toml")))
+    rng = np.random.default_rng(0)
+    rotation, hover = body_to_room(0.02, -0.03, 0.4), np.array([0.3, -0.4, 1.0])
+    readings = [locator.predict(hover + rng.normal(0.0, 0.01, 3), rotation)[0] + rng.normal(0.0, 0.003, 24)
+                for _ in range(steps)]  # fmt: skip
+    times, start = [], hover
+    for ranges in readings:
+        t0 = time.perf_counter()
+        fix = locator.locate(ranges, rotation, start)
+        times.append(time.perf_counter() - t0)
+        start = fix if np.isfinite(fix).all() else start
+    return 1e3 * statistics.median(times)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=10)
@@ -81,6 +103,7 @@ def main() -> None:
     step_ms, floor_ms = onboard_ms(model, policy, cfg.data, eps[0].obs_slices)
     torch.set_num_threads(threads)
     print(f"onboard_step_ms {step_ms:.3f}  baseline_one_mlp_ms {floor_ms:.3f}  goal_ms 2.0")
+    print(f"tof_fix_ms {tof_fix_ms():.3f}  baseline_onboard_step_ms {step_ms:.3f}")
 
     batch = {k: torch.from_numpy(v) for k, v in windows.sample(cfg.model_batch, rng).items()}
     opt = torch.optim.Adam(model.parameters(), cfg.model_lr)

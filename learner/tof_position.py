@@ -73,71 +73,60 @@ class TofLocator:
         self.directions = np.array([m.direction for m in layout.sensors], np.float64)
         self.iterations = iterations
         self.bounds = np.array([self.room.low_m, self.room.high_m], np.float64)
+        # The six planes, by their normals towards them: the high one of each axis, then the low one.
+        self.normals = np.concatenate([np.eye(3), -np.eye(3)])
+        self.plane_offsets = np.concatenate([self.bounds[1], -self.bounds[0]])  # h = offset - normal . origin
+        self.walls = np.array([True, True, False, True, True, False])
+        self.reach = np.array([np.inf, np.inf, self.room.ceiling_reach_m, np.inf, np.inf, self.room.floor_reach_m])
 
     def predict(self, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each sensor's range (n,) at `position`, and its gradient (n, 3) in the position. NaN where the sensor
         sees no plane, or a nearer plane is too far or too slanted to return light: it may then read a point
-        of that plane off the nearest one, which this model does not place."""
-        room = self.room
+        of that plane off the nearest one, which this model does not place.
+
+        A wall's range is that of its nearest point in the cone where that lies on the foil; else of the foil's
+        top edge straight below it, where that lies in the cone (a near-level sensor just above the foil reads
+        that edge); else of the netting's nearest point, if near enough to see."""
+        room, half = self.room, math.radians(self.room.fov_deg) / 2
         origins = position + self.mounts @ rotation.T  # (n, 3)
         bores = self.directions @ rotation.T
-        half = math.radians(room.fov_deg) / 2
-        best = np.full(len(origins), np.inf)
-        grad = np.zeros((len(origins), 3))
-        hidden = np.full(len(origins), np.inf)  # the nearest plane that returns too little light
-        # The six planes: on side +1 the high one of each axis (reached along +axis), on side -1 the low one.
-        for side, bound in ((1.0, self.bounds[1]), (-1.0, self.bounds[0])):
-            h = side * (bound - origins)  # (n, 3): each sensor's distance to the plane of each axis
-            for axis in range(3):
-                cos_theta = float(side) * bores[:, axis]
-                theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
-                off = np.maximum(theta - half, 0.0)  # the nearest ray's angle from the plane's normal
-                with np.errstate(divide="ignore"):
-                    r = np.where(off < math.pi / 2 - 1e-6, h[:, axis] / np.cos(off), np.inf)
-                g = np.zeros((len(origins), 3))
-                g[:, axis] = -side / np.cos(off)
-                if axis == 2:
-                    reach = room.ceiling_reach_m if side > 0 else room.floor_reach_m
-                    seen = r <= reach * np.sqrt(np.cos(np.minimum(off, math.pi / 2)))
-                else:
-                    r, g, seen = self._wall(r, g, origins, bores, h[:, axis], theta, off, side, axis)
-                closer = seen & (r < best)
-                best = np.where(closer, r, best)
-                grad[closer] = g[closer]
-                hidden = np.where(~seen & (r < hidden), r, hidden)
-        return np.where(hidden < best, np.nan, best), grad
-
-    def _wall(self, r: np.ndarray, g: np.ndarray, origins: np.ndarray, bores: np.ndarray, h: np.ndarray,
-              theta: np.ndarray, off: np.ndarray, side: float, axis: int) -> tuple[np.ndarray, ...]:  # fmt: skip
-        """A wall's range, gradient and visibility (predict's names): its nearest point in the cone where that
-        lies on the foil, else the foil's top edge straight below it where that lies in the cone (a near-level
-        sensor just above the foil reads that edge), else the netting's nearest point if near enough to see."""
-        room = self.room
-        half = math.radians(room.fov_deg) / 2
-        cos_off = np.cos(np.minimum(off, math.pi / 2))
-        # The nearest ray leans from the wall's (level) normal towards the boresight: its height component.
-        rise = np.where(theta > half, np.sin(off) / np.maximum(np.sin(theta), 1e-12), 0.0) * bores[:, 2]
-        with np.errstate(invalid="ignore"):  # inf * 0 where the wall is out of sight
-            on_foil = origins[:, 2] + r * rise <= room.foil_top_m
-            drop = origins[:, 2] - room.foil_top_m  # the sensor's height over the foil's top
+        h = self.plane_offsets - origins @ self.normals.T  # (n, 6): each sensor's distance to each plane
+        cos_theta = bores @ self.normals.T
+        theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
+        off = np.maximum(theta - half, 0.0)  # the nearest ray's angle from the plane's normal
+        cos_off = np.cos(off)
+        in_view = off < math.pi / 2 - 1e-6
+        with np.errstate(divide="ignore", invalid="ignore"):  # planes out of view: inf, and inf * 0
+            r = np.where(in_view, h / cos_off, np.inf)
+            # The nearest ray leans from a wall's (level) normal towards the boresight: its height component.
+            rise = np.where(theta > half, np.sin(off) / np.maximum(np.sin(theta), 1e-12), 0.0) * bores[:, 2:]
+            on_foil = origins[:, 2:] + r * rise <= room.foil_top_m
+            drop = origins[:, 2:] - room.foil_top_m  # the sensor's height over the foil's top
             level = r * np.sqrt(1.0 - rise**2)  # how far the nearest point lies, level
             r_edge = np.hypot(level, drop)
             # The edge point's angle from the boresight: the nearest point moved down the wall to the foil's top.
-            cos_edge = (r * np.cos(np.minimum(theta, half)) - bores[:, 2] * (drop + r * rise)) / r_edge
-            edge = ~on_foil & (cos_edge >= math.cos(half) - 1e-9)
+            cos_edge = (r * np.cos(np.minimum(theta, half)) - bores[:, 2:] * (drop + r * rise)) / r_edge
+            reach = np.where(self.walls, np.where(on_foil, room.foil_reach_m, room.netting_reach_m), self.reach)
+            seen = in_view & (r <= reach * np.sqrt(np.maximum(cos_off, 0.0)))
+            edge = self.walls & ~on_foil & ~seen & (cos_edge >= math.cos(half) - 1e-9)
             edge &= r_edge <= room.foil_reach_m * np.sqrt(np.maximum(h, 0.0) / r_edge)
-            netting = ~on_foil & ~edge & (r <= room.netting_reach_m * np.sqrt(cos_off))
-        seen = (on_foil & (r <= room.foil_reach_m * np.sqrt(cos_off))) | edge | netting
-        g_edge = np.zeros_like(g)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            g_edge[:, axis] = -side * level * np.sqrt(1.0 - rise**2) / (cos_off * r_edge)
-            g_edge[:, 2] = drop / r_edge
-        return np.where(edge, r_edge, r), np.where(edge[:, None], g_edge, g), seen
+            seen |= in_view & edge
+            r = np.where(edge, r_edge, r)
+            g = -self.normals[None] / cos_off[..., None]  # (n, 6, 3)
+            g_edge = -self.normals[None] * (level * np.sqrt(1.0 - rise**2) / (cos_off * r_edge))[..., None]
+            g_edge[..., 2] = drop / r_edge
+        g = np.where(edge[..., None], g_edge, g)
+        nearest = np.argmin(np.where(seen, r, np.inf), axis=1)
+        rows = np.arange(len(origins))
+        best = np.where(seen[rows, nearest], r[rows, nearest], np.nan)
+        hidden = np.min(np.where(seen, np.inf, r), axis=1)
+        return np.where(hidden < best, np.nan, best), g[rows, nearest]
 
     def locate(self, ranges_m: np.ndarray, rotation: np.ndarray, start: np.ndarray) -> np.ndarray:
         """The position (3,) whose predicted ranges fit `ranges_m` best, from `start`; NaN where under four
         sensors fit, or they leave an axis undetermined. Each iteration fits the sensors within a tolerance
-        of the last fit, halved each time down to `outlier_m`: a far start first moves by every sensor."""
+        of the last fit, every sensor, then 20 cm, then `outlier_m` (so a far start first moves by them all),
+        until a fit at `outlier_m` moves by under 0.1 mm."""
         ranges_m = np.asarray(ranges_m, np.float64)
         usable = np.isfinite(ranges_m) & (ranges_m < self.room.max_range_m)
         p = np.clip(np.asarray(start, np.float64), self.bounds[0], self.bounds[1])
@@ -150,7 +139,9 @@ class TofLocator:
                 return np.full(3, np.nan)
             dp, *_ = np.linalg.lstsq(g[use], ranges_m[use] - r[use], rcond=None)
             p = p + dp
-            tolerance = max(self.room.outlier_m, 0.4 / 2**k)
+            if tolerance == self.room.outlier_m and np.abs(dp).max() < 1e-4:
+                break
+            tolerance = max(self.room.outlier_m, 0.2 / 4**k)
         return p
 
 
