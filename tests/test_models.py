@@ -54,3 +54,17 @@ def test_the_goal_trim_takes_the_committed_mocapvel_controllers_steady_offset_aw
     assert alone.success and trimmed.success and not alone.error and not trimmed.error
     assert trimmed.final_position_error_cm < 5 and trimmed.final_position_error_cm < alone.final_position_error_cm / 2
     assert abs(trimmed.time_to_success_s - alone.time_to_success_s) < 0.5
+
+
+def test_the_lidarvel_goal_trim_on_the_tof_fix_takes_the_offset_its_readout_leaves():
+    """Pair 4 (the centre), where the committed LiDARVel policy alone settles over 10 cm off the goal, and the
+    trim on its learnt readout leaves as much (the readout is wrong by as much as the policy stops short): on the
+    position the 24 ranges fix, its final error is under 5 cm, under half of either."""
+    model = next(m for m in MODELS if m.name == "lidarvel-yaw-off.pt")
+    scenarios = Path(__file__).resolve().parents[1] / "scenarios" / "fly_to_marker.toml"
+    job = Job(str(scenarios), "yaw_off", 4, 0, "lidarvel", str(model), job_seed(0, "yaw_off", 4, 0), 25.0)
+    alone, readout, tof = (run_job(replace(job, trim=trim)) for trim in ("off", "readout", "auto"))
+    assert all(r.success and not r.error for r in (alone, readout, tof))
+    assert alone.final_position_error_cm > 10 and readout.final_position_error_cm > 10
+    assert tof.final_position_error_cm < 5
+    assert tof.final_position_error_cm < min(alone.final_position_error_cm, readout.final_position_error_cm) / 2

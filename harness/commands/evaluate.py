@@ -15,6 +15,7 @@ from harness.evaluate import Job, plan, run_all
 from harness.randomisation import load_randomisation
 from harness.report import write_report
 from harness.scenarios import load_scenario
+from harness.tof.layout import load_layout
 from learner.control import ControlLimits
 from learner.controller import TRIM_SOURCES, TrimConfig
 from learner.onboard import make_controller
@@ -39,7 +40,7 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
 def configs_of(args: argparse.Namespace) -> list[str]:
     """The drone configurations of --config, once the shared flight options have been checked."""
     try:  # a bad spec or file fails here, not in every flight
-        make_controller(args.controller, {}, ControlLimits(), args.seed, TrimConfig(source=args.trim))
+        make_controller(args.controller, {}, ControlLimits(), args.seed, TrimConfig(source=args.trim), load_layout())
     except (ImportError, AttributeError) as e:
         raise ValueError(f"--controller {args.controller!r}: {e}") from e
     configs = [c.strip() for c in args.config.split(",") if c.strip()]
