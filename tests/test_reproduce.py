@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from harness.collection import collect
+from harness.commands.reproduce import best_round
 from learner.episode import STEP_S, load_folder
 from learner.train import load_config
 
@@ -32,7 +33,7 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     cmd = [sys.executable, "-m", "harness.cli", "reproduce", "--out", str(out), "--pid-minutes", "0.4",
            "--total-minutes", "0.8", "--rounds", "1", "--iterations", "30", "--train-config", "tiny",
            "--episode-seconds", "12", "--policy-episode-seconds", "8", "--scenarios", str(scenario),
-           "--workers", "1"]  # fmt: skip
+           "--select-pairs", "1", "--workers", "1"]  # fmt: skip
     first = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr[-2000:]
     episodes = load_folder(out / "data")
@@ -54,17 +55,25 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
         assert log and log[-1]["iteration"] == iterations
     second = torch.load(out / "train_r1" / "checkpoint.pt", weights_only=True)
     assert json.loads(second["config"])["kl_warmup"] == 1  # a later round's KL is at full weight at once
+    # Each round's controller flew the drawn pair; the one kept is published with the data it was trained on.
+    selection = json.loads((out / "selection.json").read_text())
+    assert set(selection["rounds"]) == {"0", "1"} and all(s["flights"] == 1 for s in selection["rounds"].values())
+    chosen = selection["chosen"]
     published = torch.load(out / "models" / "mocapvel-yaw-off.pt", weights_only=True)
-    assert published["provenance"]["model_steps"] == sum(len(e) for e in episodes)
+    kept = torch.load(out / f"train_r{chosen}" / "controller.pt", weights_only=True)
+    assert all(torch.equal(published["policy"][k], v) for k, v in kept["policy"].items())
+    trained_on = [e for e in episodes if e.name.startswith("pid") or chosen == 1]
+    assert published["provenance"]["round"] == chosen
+    assert published["provenance"]["model_steps"] == sum(len(e) for e in trained_on)
     assert "reproduce" in published["provenance"]["command"]
     for name, trim in (("eval_learnt", "auto"), ("eval_learnt_trim_off", "off"), ("eval_pid", None)):
         report = (out / name / "report.md").read_text()
         assert "| MocapVel |" in report and (trim is None) == ("Goal trim" not in report)
         assert trim is None or f"Goal trim: `{trim}`" in report
     stages = json.loads((out / "stages.json").read_text())
-    assert list(stages) == ["collect_pid", "train_r0", "collect_r1", "train_r1", "evaluate"]
+    assert list(stages) == ["collect_pid", "train_r0", "collect_r1", "train_r1", "select", "evaluate"]
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert again.returncode == 0 and again.stdout.count("done earlier") == 5  # nothing is redone
+    assert again.returncode == 0 and again.stdout.count("done earlier") == 6  # nothing is redone
 
 
 def test_a_data_folder_never_mixes_configurations(tmp_path):
@@ -102,3 +111,13 @@ def test_a_worker_that_dies_stops_the_collection_with_a_clear_error_and_nothing_
     with pytest.raises(ChildProcessError, match=r"a worker process died.*running the collection again"):
         collect(tmp_path, "mocapvel", 0.2, controller="test_reproduce:DiesInFlight", episode_seconds=6.0, workers=2)
     assert not list(tmp_path.glob("*.npz")) and not (tmp_path / "index.json").exists()
+
+
+def test_the_round_kept_succeeds_most_then_hits_fewest_walls_then_settles_closest():
+    def score(successes, wall_hits, error):
+        return {"successes": successes, "flights": 12, "wall_hits": wall_hits, "final_error_cm": error}
+
+    assert best_round({0: score(8, 0, 5.0), 1: score(11, 3, 20.0), 2: score(10, 0, 2.0)}) == 1
+    assert best_round({0: score(11, 1, 5.0), 1: score(11, 0, 20.0)}) == 1
+    assert best_round({0: score(11, 0, 5.0), 1: score(11, 0, 20.0), 2: score(11, 0, 5.0)}) == 2
+    assert best_round({0: score(0, 4, None), 1: score(0, 4, None)}) == 1

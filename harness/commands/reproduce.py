@@ -6,16 +6,22 @@ where they stopped):
   2. train    the model, then the controller, on everything recorded so far;
   3. rounds   collect more flight with the learnt controller and train on, from where the last training
               stopped, until `--total-minutes` (the paper: about 30 minutes, some 25,000 model steps);
-  4. evaluate the final controller (with its goal trim, and its policy alone) and the PID baseline on the
+  4. select   one round's controller: each round trains a fresh policy and critic, and a later one can fly
+              worse (the Mocap yaw-active row's round 2 flew 4/9 where its round 1 flew 8/9). Each flies
+              `--select-pairs` pairs drawn for this (`flyhil pairs --seed --select-seed`: neither the scenario
+              file's nor the README's checks, seeds 1 and 2), with its goal trim; the one with the most
+              successes, then the fewest wall hits, then the lowest final error, is kept (DIR/selection.json);
+  5. evaluate that controller (with its goal trim, and its policy alone) and the PID baseline on the
               scenario file, and write their reports.
-The final controller's onboard parts are copied to DIR/models/<config>-yaw-<off|on>.pt. DIR/stages.json
-records each stage's wall time.
+The selected controller's onboard parts are copied to DIR/models/<config>-yaw-<off|on>.pt, with the round and
+the data it was trained on. DIR/stages.json records each stage's wall time.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shlex
 import sys
@@ -28,7 +34,7 @@ import torch
 from harness.collection import collect
 from harness.evaluate import plan, run_all
 from harness.report import write_report
-from harness.scenarios import load_scenario
+from harness.scenarios import Scenario, load_scenario, random_pairs
 from learner.controller import atomic_torch_save
 from learner.episode import STEP_S, atomic_write, read_index
 from learner.recorder import code_version
@@ -63,6 +69,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--train-config", help="a training preset or TOML file (default: the drone configuration's)")
     p.add_argument("--scenarios", default="scenarios/fly_to_marker.toml")
+    p.add_argument(
+        "--select-pairs", type=int, default=12, help="drawn pairs each round's controller flies (0: the last)"
+    )
+    p.add_argument("--select-seed", type=int, default=3, help="the seed that draws them")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     p.set_defaults(func=run)
@@ -87,16 +97,47 @@ class Stages:
         print(f"[{name}] {self.done[name]:.0f} s", flush=True)
 
 
-def publish(controller: Path, model: Path, data: Path, command: str) -> None:
-    """Copy a trained controller (its onboard parts only) to `model`, with what it was trained on: the data
-    budget, the command and the code version."""
+def publish(controller: Path, model: Path, data: Path, command: str, round_: int) -> None:
+    """Copy a trained controller (its onboard parts only) to `model`, with what it was trained on: its round,
+    that round's data (the PID episodes and the rounds' up to it), the command and the code version."""
     ckpt = torch.load(controller, map_location="cpu", weights_only=True)
-    index = read_index(data)
+    kinds = {"pid", *(f"policy{r}" for r in range(1, round_ + 1))}
+    index = {name: e for name, e in read_index(data).items() if name.split("-")[0] in kinds}
     steps = sum(e["steps"] for e in index.values())
-    ckpt["provenance"] = {"command": command, "code_version": code_version(), "episodes": len(index),
-                          "model_steps": steps, "flight_minutes": round(steps * STEP_S / 60, 2)}  # fmt: skip
+    ckpt["provenance"] = {"command": command, "code_version": code_version(), "round": round_,
+                          "episodes": len(index), "model_steps": steps,
+                          "flight_minutes": round(steps * STEP_S / 60, 2)}  # fmt: skip
     model.parent.mkdir(parents=True, exist_ok=True)
     atomic_torch_save(ckpt, model)
+
+
+def select(controllers: list[Path], scenario: Scenario, setting: str, config: str, args: argparse.Namespace
+           ) -> dict:  # fmt: skip
+    """Each round's controller flown on the drawn pairs (stage 4 of the module's docstring): its score, and the
+    round chosen."""
+    pairs = args.out / "select_pairs.toml"
+    text = random_pairs(scenario, args.select_pairs, args.select_seed)
+    atomic_write(pairs, lambda fh: fh.write(text.encode()))
+    drawn = load_scenario(pairs)
+    scores = {}
+    for r, controller in enumerate(controllers):
+        results = run_all(plan(drawn, [setting], [config], str(controller), 1, args.seed, None), args.workers)
+        errors = [x.final_position_error_cm for x in results if x.success]
+        scores[r] = {"successes": len(errors), "flights": len(results),
+                     "wall_hits": sum(x.hit_wall for x in results),
+                     "final_error_cm": sum(errors) / len(errors) if errors else None}  # fmt: skip
+        print(f"[select] round {r}: {scores[r]}", flush=True)
+    return {"pairs": str(pairs), "rounds": scores, "chosen": best_round(scores)}
+
+
+def best_round(scores: dict[int, dict]) -> int:
+    """The most successes, then the fewest wall hits, then the lowest final error; on a tie the later round."""
+
+    def rank(r: int) -> tuple:
+        error = scores[r]["final_error_cm"]
+        return scores[r]["successes"], -scores[r]["wall_hits"], -(math.inf if error is None else error), r
+
+    return max(scores, key=rank)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -131,7 +172,6 @@ def run(args: argparse.Namespace) -> int:
 
     stages.run("collect_pid", collect_with("explore", args.pid_minutes, "pid", args.episode_seconds))
     per_round = (args.total_minutes - args.pid_minutes) / max(args.rounds, 1)
-    controller = None
     for r in range(args.rounds + 1):
         run_dir = out / f"train_r{r}"
         cfg = load_config(train_preset, later if r else overrides)
@@ -143,8 +183,20 @@ def run(args: argparse.Namespace) -> int:
         if r < args.rounds and per_round > 0:
             rollout = collect_with(str(controller), per_round, f"policy{r + 1}", args.policy_episode_seconds)
             stages.run(f"collect_r{r + 1}", rollout)
+    controllers = [out / f"train_r{r}" / "controller.pt" for r in range(args.rounds + 1)]
+    chosen = args.rounds
+    if args.select_pairs > 0 and len(controllers) > 1:
+        selection = out / "selection.json"
+
+        def choose() -> None:
+            result = select(controllers, scenario, setting, args.config, args)
+            atomic_write(selection, lambda fh: fh.write(json.dumps(result, indent=1).encode()))
+
+        stages.run("select", choose)
+        chosen = json.loads(selection.read_text())["chosen"]
+        print(f"[select] round {chosen}'s controller is kept", flush=True)
     model = out / "models" / f"{args.config}-yaw-{args.yaw}.pt"
-    publish(controller, model, data, "flyhil " + shlex.join(sys.argv[1:]))
+    publish(controllers[chosen], model, data, "flyhil " + shlex.join(sys.argv[1:]), chosen)
 
     def evaluate() -> None:
         # The learnt controller with its goal trim, its policy alone (the paper's method), and the PID.
