@@ -61,7 +61,8 @@ TRIM_SOURCES = ("auto", "mocap", "tof", "readout", "off")
 
 @dataclasses.dataclass(frozen=True)
 class TrimConfig:
-    """[loop.trim]: the goal trim of the learnt controller (see the module's docstring)."""
+    """[loop.trim] (the onboard program's --trim-config file: [trim]): the learnt controller's goal trim (see
+    the module's docstring)."""
 
     # "mocap" | "tof" | "readout" | "off"; "auto": the first of mocap, tof and readout the controller can use
     source: str = "auto"
@@ -130,10 +131,14 @@ class LearntController:
         self.obs_slices = obs_slices
         trim = trim or TrimConfig()
         source = trim.source
-        has_tof = "lidar" in data.streams and tof_layout is not None
+        has_tof = (
+            tof_layout is not None
+            and {"lidar", "imu_attitude", "compass"} <= set(obs_slices)
+            and obs_slices["lidar"][1] - obs_slices["lidar"][0] == len(tof_layout.sensors)
+        )
         unusable = {  # each source, and why this controller cannot use it
             "mocap": "" if "mocap_pose" in data.streams else f"its configuration sees no mocap ({data.streams})",
-            "tof": "" if has_tof else f"it needs the LiDAR ({data.streams}) and the drone's ToF layout",
+            "tof": "" if has_tof else "it needs the LiDAR, attitude and compass, and the drone's ToF layout for them",
             "readout": "" if readout is not None else "it has no readout (its model has no relative_goal)",
             "off": "",
         }

@@ -95,7 +95,7 @@ class TofLocator:
         theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
         off = np.maximum(theta - half, 0.0)  # the nearest ray's angle from the plane's normal
         cos_off = np.cos(off)
-        in_view = off < math.pi / 2 - 1e-6
+        in_view = (off < math.pi / 2 - 1e-6) & (h > 0.0)  # a mount past a wall sees nothing of it
         with np.errstate(divide="ignore", invalid="ignore"):  # planes out of view: inf, and inf * 0
             r = np.where(in_view, h / cos_off, np.inf)
             # The nearest ray leans from a wall's (level) normal towards the boresight: its height component.
@@ -123,10 +123,11 @@ class TofLocator:
         return np.where(hidden < best, np.nan, best), g[rows, nearest]
 
     def locate(self, ranges_m: np.ndarray, rotation: np.ndarray, start: np.ndarray) -> np.ndarray:
-        """The position (3,) whose predicted ranges fit `ranges_m` best, from `start`; NaN where under four
-        sensors fit, or they leave an axis undetermined. Each iteration fits the sensors within a tolerance
-        of the last fit, every sensor, then 20 cm, then `outlier_m` (so a far start first moves by them all),
-        until a fit at `outlier_m` moves by under 0.1 mm."""
+        """The position (3,) whose predicted ranges fit `ranges_m` best, from `start`. Each iteration fits the
+        sensors within a tolerance of the last fit, every sensor, then 20 cm, then `outlier_m` (so a far start
+        first moves by them all), until a fit at `outlier_m` moves by under 0.1 mm. NaN where under four
+        sensors fit, they leave an axis undetermined, or the fit has not settled by then: a fit from a start
+        far off (tens of centimetres) can settle on the wrong planes, so the start matters."""
         ranges_m = np.asarray(ranges_m, np.float64)
         usable = np.isfinite(ranges_m) & (ranges_m < self.room.max_range_m)
         p = np.clip(np.asarray(start, np.float64), self.bounds[0], self.bounds[1])
@@ -135,14 +136,16 @@ class TofLocator:
             r, g = self.predict(p, rotation)
             with np.errstate(invalid="ignore"):
                 use = usable & (np.abs(ranges_m - r) <= tolerance)
-            if use.sum() < 4 or np.linalg.matrix_rank(g[use]) < 3:
-                return np.full(3, np.nan)
-            dp, *_ = np.linalg.lstsq(g[use], ranges_m[use] - r[use], rcond=None)
-            p = p + dp
-            if tolerance == self.room.outlier_m and np.abs(dp).max() < 1e-4:
+            if not use.any():
                 break
+            # Where the sensors in view leave an axis open (a start whose planes are out of reach), the step
+            # moves along the others only, and the next iteration sees more.
+            dp, _, rank, _ = np.linalg.lstsq(g[use], ranges_m[use] - r[use], rcond=None)
+            p = p + dp
+            if tolerance == self.room.outlier_m and np.abs(dp).max() < 1e-4 and rank == 3 and use.sum() >= 4:
+                return p
             tolerance = max(self.room.outlier_m, 0.2 / 4**k)
-        return p
+        return np.full(3, np.nan)
 
 
 def observed(obs_step: np.ndarray, obs_slices: dict[str, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:

@@ -6,13 +6,15 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 
 import pytest
 import torch
 
 from harness.collection import collect
-from harness.commands.reproduce import best_round
-from learner.episode import STEP_S, load_folder
+from harness.commands.reproduce import best_round, publish
+from learner.episode import STEP_S, load_folder, save_episode
+from learner.synthetic import flight
 from learner.train import load_config
 
 ONE_PAIR = """
@@ -121,3 +123,16 @@ def test_the_round_kept_succeeds_most_then_hits_fewest_walls_then_settles_closes
     assert best_round({0: score(11, 1, 5.0), 1: score(11, 0, 20.0)}) == 1
     assert best_round({0: score(11, 0, 5.0), 1: score(11, 0, 20.0), 2: score(11, 0, 5.0)}) == 2
     assert best_round({0: score(0, 4, None), 1: score(0, 4, None)}) == 1
+
+
+def test_a_published_round_counts_only_the_data_it_was_trained_on(tmp_path):
+    """Round r trained on the PID episodes and rounds 1..r's: round 0's file must not count round 1's flights."""
+    data = tmp_path / "data"
+    for name in ("pid-e0000", "pid-e0001", "policy1-e0000", "policy2-e0000"):
+        save_episode(replace(flight(name, steps=20 + len(name)), name=name, config="mocapvel"), data)
+    torch.save({"policy": {}}, tmp_path / "controller.pt")
+    for round_, kinds in ((0, ("pid",)), (1, ("pid", "policy1")), (2, ("pid", "policy1", "policy2"))):
+        publish(tmp_path / "controller.pt", tmp_path / f"r{round_}.pt", data, "flyhil reproduce", round_)
+        provenance = torch.load(tmp_path / f"r{round_}.pt", weights_only=True)["provenance"]
+        steps = sum(len(e) for e in load_folder(data) if e.name.split("-")[0] in kinds)
+        assert (provenance["round"], provenance["model_steps"]) == (round_, steps)

@@ -122,12 +122,14 @@ def select(controllers: list[Path], scenario: Scenario, setting: str, config: st
     scores = {}
     for r, controller in enumerate(controllers):
         results = run_all(plan(drawn, [setting], [config], str(controller), 1, args.seed, None), args.workers)
-        errors = [x.final_position_error_cm for x in results if x.success]
-        scores[r] = {"successes": len(errors), "flights": len(results),
+        # A success whose final second was cut off has no final error.
+        errors = [x.final_position_error_cm for x in results if x.success and math.isfinite(x.final_position_error_cm)]
+        scores[r] = {"successes": sum(x.success for x in results), "flights": len(results),
                      "wall_hits": sum(x.hit_wall for x in results),
                      "final_error_cm": sum(errors) / len(errors) if errors else None}  # fmt: skip
         print(f"[select] round {r}: {scores[r]}", flush=True)
-    return {"pairs": str(pairs), "rounds": scores, "chosen": best_round(scores)}
+    return {"pairs": str(pairs), "count": args.select_pairs, "seed": args.select_seed, "rounds": scores,
+            "chosen": best_round(scores)}  # fmt: skip
 
 
 def best_round(scores: dict[int, dict]) -> int:
@@ -191,9 +193,15 @@ def run(args: argparse.Namespace) -> int:
         def choose() -> None:
             result = select(controllers, scenario, setting, args.config, args)
             atomic_write(selection, lambda fh: fh.write(json.dumps(result, indent=1).encode()))
+            stages.done.pop("evaluate", None)  # an evaluation from before it flew another controller
 
         stages.run("select", choose)
-        chosen = json.loads(selection.read_text())["chosen"]
+        made = json.loads(selection.read_text())
+        asked = (args.select_pairs, args.select_seed, {str(r) for r in range(len(controllers))})
+        if (made.get("count"), made.get("seed"), set(made["rounds"])) != asked:
+            raise ValueError(f"{selection} chose for other --rounds, --select-pairs or --select-seed: remove it, "
+                             f"and 'select' from {stages.path}, to choose again")  # fmt: skip
+        chosen = made["chosen"]
         print(f"[select] round {chosen}'s controller is kept", flush=True)
     model = out / "models" / f"{args.config}-yaw-{args.yaw}.pt"
     publish(controllers[chosen], model, data, "flyhil " + shlex.join(sys.argv[1:]), chosen)
