@@ -10,6 +10,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_controller import VLD_CFG  # the controller tests' small model
 
 from harness.cage import euler_to_quat
 from harness.flight import fly
@@ -29,7 +30,7 @@ from learner.preprocess import Preprocessor
 from learner.streams import STEP_S, STREAMS, StreamBuffer, assemble
 from learner.tof_position import RoomConfig, TofLocator, body_to_room, observed
 from learner.train import load_config
-from learner.vld import Filter, VLDConfig
+from learner.vld import Filter
 
 LAYOUT = load_layout()
 LONG_50MS = RangingSetup("long", 0.05, sigma_thresh_mm=90.0, min_signal_mcps=1.0)  # as tests/test_tof_model.py
@@ -140,9 +141,8 @@ def lidar_hover(position, steps: int, seed: int = 0) -> tuple[list[np.ndarray], 
 
 def lidar_controller(obs_width: int, slices, tof_layout=LAYOUT, source: str = "auto") -> LearntController:
     torch.manual_seed(0)
-    cfg = VLDConfig(z_dim=5, s_dim=3, bases=3, hidden=(16,), init_window=3, h_dim=4)
-    filt = Filter(cfg, obs_dim=obs_width, act_dim=ACT_DIM)
-    policy = Policy(cfg.z_dim + cfg.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
+    filt = Filter(VLD_CFG, obs_dim=obs_width, act_dim=ACT_DIM)
+    policy = Policy(VLD_CFG.z_dim + VLD_CFG.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
     data = load_config("lidarvel").data
     return LearntController(filt, policy, data, slices, trim=TrimConfig(source=source), tof_layout=tof_layout)
 
