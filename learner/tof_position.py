@@ -46,8 +46,9 @@ class RoomConfig:
     def __post_init__(self) -> None:
         if not all(lo < hi for lo, hi in zip(self.low_m, self.high_m, strict=True)):
             raise ValueError(f"room low_m {self.low_m} must be below high_m {self.high_m} on every axis")
-        if not (0.0 < self.fov_deg < 180.0 and self.max_range_m > 0.0 and self.outlier_m > 0.0):
-            raise ValueError(f"room fov_deg, max_range_m and outlier_m out of range: {self}")
+        reaches = (self.foil_reach_m, self.netting_reach_m, self.floor_reach_m, self.ceiling_reach_m)
+        if not (0.0 < self.fov_deg < 180.0 and self.max_range_m > 0.0 and self.outlier_m > 0.0 and min(reaches) > 0):
+            raise ValueError(f"room fov_deg, max_range_m, outlier_m and the reaches out of range: {self}")
 
 
 def body_to_room(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:

@@ -86,6 +86,8 @@ def test_too_few_ranges_fix_nothing():
 def test_a_room_that_cannot_be_is_refused():
     with pytest.raises(ValueError, match="below high_m"):
         RoomConfig(low_m=(0.0, 0.0, 0.0), high_m=(1.0, -1.0, 1.0))
+    with pytest.raises(ValueError, match="reaches"):
+        RoomConfig(netting_reach_m=0.0)
 
 
 @pytest.fixture(scope="module")
