@@ -105,5 +105,5 @@ def test_robustness_flies_every_fault_file_named_whether_comma_separated_or_repe
     assert fault_files(args.faults) == [Path("a.toml"), Path("b.toml"), Path("c.toml")]
     everything = fault_files(parser.parse_args(["robustness", "--out", "x"]).faults)
     assert everything == sorted((ROOT / "scenarios" / "faults").glob("*.toml")) and len(everything) > 5
-    with pytest.raises(ValueError, match="no fault scenario files"):
+    with pytest.raises(ValueError, match="--faults ' , ': names nothing"):
         fault_files([" , "])

@@ -15,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from harness.cli import main
+from harness.commands.evaluate import comma_list
 from harness.evaluate import plan, run_all
 from harness.metrics import judge
 from harness.scenarios import MARKER_HEIGHTS_M, PAIR_EXTENT_M, Rules, ScenarioError, load_scenario, random_pairs
@@ -148,6 +149,15 @@ def test_evaluate_end_to_end_writes_the_report_with_every_figure(tmp_path):
         rrd = Path(r["recording"])
         assert rrd.is_file() and rrd.stat().st_size > 10_000
     assert "| MocapVel | 100% (1/1) |" in report
+
+
+def test_comma_separated_options_take_every_named_item_and_refuse_naming_none(tmp_path, capsys):
+    assert comma_list(" mocapvel, mocap,,", "--config") == ["mocapvel", "mocap"]
+    out = tmp_path / "never"
+    for option, value in (("--config", " , "), ("--setting", ",")):
+        assert main(["evaluate", "--controller", "pid", option, value, "--out", str(out)]) != 0
+        assert f"{option} '{value}': names nothing" in capsys.readouterr().err
+    assert not out.exists()  # refused before any flight or report
 
 
 @settings(max_examples=20, deadline=None)

@@ -37,13 +37,22 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
                    help="a learnt controller's goal trim: 'off' flies its policy alone, as the paper did")  # fmt: skip
 
 
+def comma_list(text: str, option: str) -> list[str]:
+    """The items of a comma-separated option, stripped, empty ones dropped ("a, b," -> ["a", "b"]); none at all
+    is an error, where it would otherwise plan no flights and write an empty report."""
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items:
+        raise ValueError(f"{option} {text!r}: names nothing")
+    return items
+
+
 def configs_of(args: argparse.Namespace) -> list[str]:
     """The drone configurations of --config, once the shared flight options have been checked."""
     try:  # a bad spec or file fails here, not in every flight
         make_controller(args.controller, {}, ControlLimits(), args.seed, TrimConfig(source=args.trim), load_layout())
     except (ImportError, AttributeError) as e:
         raise ValueError(f"--controller {args.controller!r}: {e}") from e
-    configs = [c.strip() for c in args.config.split(",") if c.strip()]
+    configs = comma_list(args.config, "--config")
     bad = [c for c in configs if c not in CONFIGS]
     if bad:
         raise ValueError(f"--config {bad} unknown; known: {sorted(CONFIGS)}")
@@ -90,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenarios)
     if args.time_limit is not None:
         scenario = replace(scenario, rules=replace(scenario.rules, time_limit_s=args.time_limit))
-    settings = list(scenario.settings) if args.setting == "all" else [s.strip() for s in args.setting.split(",")]
+    settings = list(scenario.settings) if args.setting == "all" else comma_list(args.setting, "--setting")
     jobs = narrow(plan(scenario, settings, configs, args.controller, args.repeat, args.seed,
                        str(args.out / "recordings")), args)  # fmt: skip
     return fly_and_report(jobs, args, lambda results, wall: write_report(

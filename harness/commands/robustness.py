@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from harness.commands.evaluate import add_flight_options, command_line, configs_of, fly_and_report, narrow
+from harness.commands.evaluate import (
+    add_flight_options,
+    comma_list,
+    command_line,
+    configs_of,
+    fly_and_report,
+    narrow,
+)
 from harness.robustness import fault_jobs, write_robustness
 from learner.paths import data_dir
 
@@ -26,19 +33,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def fault_files(groups: list[str] | None) -> list[Path]:
     """The files of every --faults given (each comma separated), or every file of scenarios/faults/."""
-    if groups is None:
-        files = sorted((data_dir("scenarios") / "faults").glob("*.toml"))
-    else:
-        files = [Path(f.strip()) for group in groups for f in group.split(",") if f.strip()]
+    if groups is not None:
+        return [Path(f) for f in comma_list(",".join(groups), "--faults")]
+    files = sorted((data_dir("scenarios") / "faults").glob("*.toml"))
     if not files:
-        raise ValueError("no fault scenario files")
+        raise ValueError("no fault scenario files in scenarios/faults/")
     return files
 
 
 def run(args: argparse.Namespace) -> int:
     configs = configs_of(args)
     files = fault_files(args.faults)
-    settings = [s.strip() for s in args.setting.split(",") if s.strip()]
+    settings = comma_list(args.setting, "--setting")
     jobs = narrow(fault_jobs(files, settings, configs, args.controller, args.repeat, args.seed, None, args.time_limit),
                   args)  # fmt: skip
     return fly_and_report(jobs, args, lambda results, wall: write_robustness(
