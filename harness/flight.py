@@ -15,6 +15,7 @@ import numpy as np
 from harness.airframe import Overrides, load_airframe, mass_properties
 from harness.faults import FaultSpec, Injector
 from harness.sim import Start
+from harness.tof.model import mode_range_m, reach_m
 from harness.world import LockstepClock, World, WorldConfig
 from learner.controller import TrimConfig
 from learner.devices import DeviceConfig, open_devices
@@ -38,12 +39,18 @@ def random_floor_start(rng: np.random.Generator, yaw_enabled: bool, margin_m: fl
     return Start(position_m=(rng.uniform(-half, half), rng.uniform(-half, half), None), rpy_rad=(0.0, 0.0, yaw))
 
 
-def room_trim(trim: TrimConfig, world: WorldConfig) -> TrimConfig:
-    """The goal trim told the walls, the foil band and the ToF cone that this world has, as a user tells the
-    real drone's in [loop.trim.room]: its ToF position is measured against those walls."""
-    cage = world.sim.cage
+def room_trim(trim: TrimConfig, world: WorldConfig, distance_mode: str = "long", timing_budget_ms: int = 50
+              ) -> TrimConfig:  # fmt: skip
+    """The goal trim told the walls, the foil band and the ToF cone that this world has, and how far its
+    surfaces return light at the onboard driver's distance mode and timing budget, as a user tells the real
+    drone's in [loop.trim.room]: its ToF position is measured against those walls."""
+    cage, optics = world.sim.cage, world.tof
     low, high = zip(*cage.bounds, strict=True)
-    room = replace(trim.room, low_m=low, high_m=high, foil_top_m=cage.foil_top_m, fov_deg=world.tof.fov_deg)
+    square = mode_range_m(optics, distance_mode, timing_budget_ms / 1000)
+    s = optics.surfaces
+    surfaces = {"foil": s.foil, "netting": s.wall, "floor": s.floor, "ceiling": s.ceiling}
+    reaches = {f"{name}_reach_m": float(reach_m(square, rho)) for name, rho in surfaces.items()}
+    room = replace(trim.room, low_m=low, high_m=high, foil_top_m=cage.foil_top_m, fov_deg=optics.fov_deg, **reaches)
     return replace(trim, room=room)
 
 
@@ -80,7 +87,8 @@ def fly(
     clock = LockstepClock(world)
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    trim = room_trim(loop_config.trim, wc)
+    tof = loop.tof
+    trim = room_trim(loop_config.trim, wc, *((tof.distance_mode, tof.timing_budget_ms) if tof else ()))
     loop.controller = injector.wrap_controller(
         make_controller(controller, loop.buffers, loop_config.limits, seed, trim, loop.layout)
     )

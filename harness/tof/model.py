@@ -174,10 +174,18 @@ def _slab(origin: np.ndarray, dirs: np.ndarray, lo: np.ndarray, hi: np.ndarray) 
     return np.where(hit, t_near, np.inf), np.abs(dirs[np.arange(len(dirs)), axis])
 
 
+REFERENCE_REFLECTANCE = 0.88  # the datasheet's ranges are on an 88 % target
+
+
 def mode_range_m(config: TofModelConfig, mode: str, budget_s: float) -> float:
     """Range on an 88 % target in the dark for a distance mode and timing budget."""
     base = {"short": config.range_short_m, "medium": config.range_medium_m, "long": config.range_long_m}[mode]
     return base * (budget_s / 0.05) ** config.budget_exponent
+
+
+def reach_m(mode_range: float, reflectance, cos_incidence=1.0):
+    """How far a surface returns enough light (the module's docstring): scalars or arrays."""
+    return mode_range * np.sqrt(reflectance * cos_incidence / REFERENCE_REFLECTANCE)
 
 
 def range_once(
@@ -189,16 +197,16 @@ def range_once(
         return Ranging(0.0, R.MINCLIP, 0.0, 0.0, cfg.ambient_mcps, 1.0)
     dist, cos, refl = scene.cast(origin, dirs)
     r_mode = mode_range_m(cfg, optics.mode, optics.budget_s)
-    reach = r_mode * np.sqrt(refl * cos / 0.88)
+    reach = reach_m(r_mode, refl, cos)
     seen = dist <= reach
     if not seen.any():
         return Ranging(R.NO_TARGET_RANGE_MM, R.MSRCNOTARGET, 0.0, 0.0, cfg.ambient_mcps, 255.0)
     j = int(np.argmin(np.where(seen, dist, np.inf)))
-    d_m, reach_m = float(dist[j]), float(reach[j])
-    signal = min(cfg.signal_at_reach_mcps * (reach_m / max(d_m, 1e-3)) ** 2, 511.0)
+    d_m, reach_j = float(dist[j]), float(reach[j])
+    signal = min(cfg.signal_at_reach_mcps * (reach_j / max(d_m, 1e-3)) ** 2, 511.0)
     spads = min(max(600.0 / signal, 8.0), 255.0)  # 8.8 fixed point: never 0, never 256 (drivers divide by it)
     sigma = math.hypot(
-        cfg.noise_floor_mm, cfg.noise_mm_per_m * d_m * (r_mode / reach_m) * math.sqrt(0.05 / optics.budget_s)
+        cfg.noise_floor_mm, cfg.noise_mm_per_m * d_m * (r_mode / reach_j) * math.sqrt(0.05 / optics.budget_s)
     )
     true_mm = d_m * 1000.0
     if true_mm < cfg.contact_mm:
