@@ -99,7 +99,10 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 IMU = ["imu_attitude", "imu_acc", "battery"]
 # The dataclass defaults are the paper's (its appendix tables); the drone presets fit one training into about
 # 20 minutes of a 2-core CPU instead of days of a GPU: a 10x model learning rate and few model iterations,
-# then most of the controller's updates on the frozen model, which cost a sixth as much. The horizon is
+# then most of the controller's updates on the frozen model, which cost a sixth as much. 3000 controller
+# updates, not the 6000 the earlier rows trained with: on the same model and data (the MocapVel yaw-disabled
+# pipeline's round 0, which is the same to the bit at either) the imagined return stood at -5.28 after 3000
+# and -5.62 after 6000, and the pipeline at 3000 flew its row as well (README) within the hour. The horizon is
 # longer than the paper's 3 to 10 steps: over 0.7 s a policy never saw that a fast climb overshoots.
 # Where the harness's learner departs from the paper's (learner.vld): the reward is the paper's formula of a
 # learnt readout of the truth, the policy and value see the goal relative to that readout, and half the
@@ -131,7 +134,7 @@ CPU_BUDGET: dict[str, Any] = _merge(
         "model_lr": 3e-3,
         "kl_warmup": 500,
         "agent_start": 3000,
-        "agent_iterations": 6000,
+        "agent_iterations": 3000,
         "reward_iterations": 2000,
         "checkpoint_every": 500,
         "agent": {"horizon": 25},

@@ -48,11 +48,12 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
         steps = int(seconds / STEP_S)
         assert {len(e) for e in episodes if e.name.startswith(kind)} <= {steps, steps + 1}
     assert len(policy) == 3  # 0.4 minutes in 8 s episodes
-    # Model, then controller iterations; the second round goes on from the first's model for half as many
-    # model iterations, and trains a fresh policy and critic for as many controller iterations (warm_agent).
+    # Model, then controller iterations; the second round goes on from the first's model for a third as many
+    # (--round-fraction 0.33) model iterations, and trains a fresh policy and critic for as many controller
+    # iterations (warm_agent).
     tiny = load_config("tiny")
     assert not tiny.warm_agent
-    for r, iterations in ((0, 30 + tiny.agent_iterations), (1, 15 + tiny.agent_iterations)):
+    for r, iterations in ((0, 30 + tiny.agent_iterations), (1, 10 + tiny.agent_iterations)):
         log = [json.loads(line) for line in (out / f"train_r{r}" / "train_log.jsonl").read_text().splitlines()]
         assert log and log[-1]["iteration"] == iterations
     second = torch.load(out / "train_r1" / "checkpoint.pt", weights_only=True)

@@ -61,11 +61,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rounds", type=int, default=2, help="learnt-controller collection rounds after the first")
     p.add_argument("--iterations", type=int, help="model iterations of the first training (default: the preset's)")
     p.add_argument("--agent-iterations", type=int, help="controller iterations of the first training (the preset's)")
+    # A later round's model starts trained: in three earlier pipelines (0.5, so 1500 updates) its held-out 1-
+    # and 10-step prediction errors were where they would end after 500 (runs/mocap-yaw-off-v8 round 2: 10-step
+    # 0.00102 at 500, 0.00122 at 1500). A third of the first round's budget keeps the pipeline within the hour.
     p.add_argument(
         "--round-fraction",
         type=float,
-        default=0.5,
-        help="a later round goes on from the last one for this fraction of the first one's iterations",
+        default=0.33,
+        help="a later round goes on from the last one for this fraction of the first one's model iterations",
     )
     p.add_argument("--train-config", help="a training preset or TOML file (default: the drone configuration's)")
     p.add_argument("--scenarios", default="scenarios/fly_to_marker.toml")
