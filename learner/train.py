@@ -5,9 +5,10 @@ Two phases. First `iterations` model iterations: one model update on a batch of 
 then, after `agent_start` model-only iterations, one imagined batch from random filtered states of that batch,
 an actor update and a critic update with a Polyak-averaged target (the paper's interleaved loop). Then
 `agent_iterations` controller iterations on the frozen model: every training window is filtered once, and
-each iteration imagines from random states of that pool with goals drawn anew from the goal box. The model's
-updates cost six times the agent's on a CPU, so the controller gets most of its updates this way. Each part
-has its own Adam optimiser and update rate.
+each iteration imagines from random states of that pool with goals drawn anew from the goal box. There a
+controller update needs no model update beside it, which would double its cost (benchmarks/bench_learner.py,
+here: 5.71 model and 4.75 controller updates a second), so the controller gets all its updates this way in the
+drone presets. Each part has its own Adam optimiser and update rate.
 
 Outputs in the run folder: checkpoint.pt (everything, to resume), controller.pt (the onboard parts only),
 train_log.jsonl (one line of metrics per evaluation) and model_predictions.png beside it. Checkpoints are
@@ -99,7 +100,7 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 IMU = ["imu_attitude", "imu_acc", "battery"]
 # The dataclass defaults are the paper's (its appendix tables); the drone presets fit one training into about
 # 20 minutes of a 2-core CPU instead of days of a GPU: a 10x model learning rate and few model iterations,
-# then most of the controller's updates on the frozen model, which cost a sixth as much. 3000 controller
+# then the controller's updates on the frozen model, where no model update runs beside each. 3000 controller
 # updates, not the 6000 the earlier rows trained with: on the same model and data (the MocapVel yaw-disabled
 # pipeline's round 0, which is the same to the bit at either) the imagined return stood at -5.28 after 3000
 # and -5.62 after 6000, and the pipeline at 3000 flew its row as well (README) within the hour. The horizon is
