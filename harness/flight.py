@@ -39,18 +39,18 @@ def random_floor_start(rng: np.random.Generator, yaw_enabled: bool, margin_m: fl
     return Start(position_m=(rng.uniform(-half, half), rng.uniform(-half, half), None), rpy_rad=(0.0, 0.0, yaw))
 
 
-def room_trim(trim: TrimConfig, world: WorldConfig, distance_mode: str = "long", timing_budget_ms: int = 50
-              ) -> TrimConfig:  # fmt: skip
-    """The goal trim told the walls, the foil band and the ToF cone that this world has, and how far its
-    surfaces return light at the onboard driver's distance mode and timing budget, as a user tells the real
-    drone's in [loop.trim.room]: its ToF position is measured against those walls."""
+def room_trim(trim: TrimConfig, world: WorldConfig, ranging: tuple[str, int] | None = None) -> TrimConfig:
+    """The goal trim told the walls, the foil band and the ToF cone that this world has, as a user tells the
+    real drone's in [loop.trim.room]: its ToF position is measured against those walls. With the onboard ToF
+    driver's `ranging` (distance mode, timing budget in ms), also how far this world's surfaces return light."""
     cage, optics = world.sim.cage, world.tof
     low, high = zip(*cage.bounds, strict=True)
-    square = mode_range_m(optics, distance_mode, timing_budget_ms / 1000)
-    s = optics.surfaces
-    surfaces = {"foil": s.foil, "netting": s.wall, "floor": s.floor, "ceiling": s.ceiling}
-    reaches = {f"{name}_reach_m": float(reach_m(square, rho)) for name, rho in surfaces.items()}
-    room = replace(trim.room, low_m=low, high_m=high, foil_top_m=cage.foil_top_m, fov_deg=optics.fov_deg, **reaches)
+    room = replace(trim.room, low_m=low, high_m=high, foil_top_m=cage.foil_top_m, fov_deg=optics.fov_deg)
+    if ranging is not None:
+        square = mode_range_m(optics, ranging[0], ranging[1] / 1000)
+        s = optics.surfaces
+        surfaces = {"foil": s.foil, "netting": s.wall, "floor": s.floor, "ceiling": s.ceiling}
+        room = replace(room, **{f"{name}_reach_m": float(reach_m(square, rho)) for name, rho in surfaces.items()})
     return replace(trim, room=room)
 
 
@@ -87,8 +87,8 @@ def fly(
     clock = LockstepClock(world)
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
     loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    tof = loop.tof
-    trim = room_trim(loop_config.trim, wc, *((tof.distance_mode, tof.timing_budget_ms) if tof else ()))
+    ranging = (loop.tof.distance_mode, loop.tof.timing_budget_ms) if loop.tof is not None else None
+    trim = room_trim(loop_config.trim, wc, ranging)
     loop.controller = injector.wrap_controller(
         make_controller(controller, loop.buffers, loop_config.limits, seed, trim, loop.layout)
     )

@@ -84,7 +84,7 @@ def test_the_trim_is_told_how_far_this_worlds_surfaces_return_light():
     """A world with other reflectances: the room the harness hands the trim places each surface's reach where
     the emulated sensor, looking square at it, stops seeing it (the defaults' reaches are the default cage's)."""
     world = WorldConfig(tof=TofModelConfig(surfaces=Surfaces(floor=0.2, foil=0.4, wall=0.05, ceiling=0.15)))
-    room = room_trim(TrimConfig(), world).room
+    room = room_trim(TrimConfig(), world, ("long", 50)).room  # as LONG_50MS ranges
     scene = Scene(world.sim.cage, world.tof)
     looks = {  # boresight, and the point it faces on the surface
         "foil_reach_m": ((1.0, 0.0, 0.0), (1.5, 0.2, 0.6)),

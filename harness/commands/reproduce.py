@@ -177,18 +177,17 @@ def run(args: argparse.Namespace) -> int:
 
     stages.run("collect_pid", collect_with("explore", args.pid_minutes, "pid", args.episode_seconds))
     per_round = (args.total_minutes - args.pid_minutes) / max(args.rounds, 1)
-    for r in range(args.rounds + 1):
-        run_dir = out / f"train_r{r}"
+    run_dirs = [out / f"train_r{r}" for r in range(args.rounds + 1)]
+    controllers = [run_dir / "controller.pt" for run_dir in run_dirs]
+    for r, run_dir in enumerate(run_dirs):
         cfg = load_config(train_preset, later if r else overrides)
-        warm = out / f"train_r{r - 1}" / "checkpoint.pt" if r else None
+        warm = run_dirs[r - 1] / "checkpoint.pt" if r else None
         stages.run(
             f"train_r{r}", lambda run_dir=run_dir, cfg=cfg, warm=warm: train(cfg, data, run_dir, warm_start=warm)
         )
-        controller = run_dir / "controller.pt"
         if r < args.rounds and per_round > 0:
-            rollout = collect_with(str(controller), per_round, f"policy{r + 1}", args.policy_episode_seconds)
+            rollout = collect_with(str(controllers[r]), per_round, f"policy{r + 1}", args.policy_episode_seconds)
             stages.run(f"collect_r{r + 1}", rollout)
-    controllers = [out / f"train_r{r}" / "controller.pt" for r in range(args.rounds + 1)]
     chosen = args.rounds
     if args.select_pairs > 0 and len(controllers) > 1:
         selection = out / "selection.json"

@@ -183,7 +183,8 @@ def mode_range_m(config: TofModelConfig, mode: str, budget_s: float) -> float:
     return base * (budget_s / 0.05) ** config.budget_exponent
 
 
-def reach_m(mode_range: float, reflectance, cos_incidence=1.0):
+def reach_m(mode_range: float, reflectance: float | np.ndarray, cos_incidence: float | np.ndarray = 1.0
+            ) -> float | np.ndarray:  # fmt: skip
     """How far a surface returns enough light (the module's docstring): scalars or arrays."""
     return mode_range * np.sqrt(reflectance * cos_incidence / REFERENCE_REFLECTANCE)
 
