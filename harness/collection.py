@@ -1,6 +1,11 @@
 """Recording flights for training (the paper's "Data Collection"): episodes of one controller from random floor
 starts towards random goals, one Episode file each (learner/episode.py). A collection resumes: episodes
 already in the folder's index are kept and not flown again.
+
+The PID explorer chases its own random targets. A learnt controller is given its goals: one an episode, or
+with `goal_seconds` a new one every few seconds (GoalSchedule), as someone moving the marker would. One goal
+an episode left the data thin near the corners the scenarios fly to: the Mocap yaw-disabled pipeline's
+rounds recorded 43 steps within 0.3 m of the goal (-1.0, -0.8, 1.3) in 25,000, none at its height.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from tqdm import tqdm
 from harness.flight import fly, random_floor_start
 from harness.processes import in_processes
 from harness.randomisation import RandomisationConfig, draw, nominal_inertia
+from harness.scenarios import MARKER_HEIGHTS_M
 from learner.control import ControlLimits
 from learner.episode import Episode, read_index, save_episode
 from learner.loop import LoopConfig
@@ -35,6 +41,36 @@ class CollectionSummary:
     wall_s: float
 
 
+GOAL_XY_M = 1.2  # a random goal lies within this of the cage's centre in x and y
+
+
+@dataclass(frozen=True)
+class GoalSchedule:
+    """Goals that change during a flight (learner.loop's Goal, a function of the seconds flown): the drone
+    then flies between goals from the air as well as lifting off to the first, and hovers at more of them. A
+    goal is at one of the scenarios' hover heights, above a marker on the floor or on the box, and with yaw
+    enabled at a random yaw."""
+
+    change_s: np.ndarray  # (K,) when each goal begins; the first at 0
+    goals: np.ndarray  # (K, 7)
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator, seconds: float, mean_hold_s: float, yaw_enabled: bool) -> GoalSchedule:
+        """Holds uniform within half `mean_hold_s` of it, until `seconds` are covered."""
+        change = [0.0]
+        while change[-1] < seconds:
+            change.append(change[-1] + rng.uniform(0.5, 1.5) * mean_hold_s)
+        n = len(change) - 1
+        xy = rng.uniform(-GOAL_XY_M, GOAL_XY_M, (n, 2))
+        z = HOVER_HEIGHT_M + rng.choice(MARKER_HEIGHTS_M, n)
+        yaw = rng.uniform(-math.pi, math.pi, n) if yaw_enabled else np.zeros(n)
+        goals = np.column_stack([xy, z, np.cos(yaw / 2), np.zeros((n, 2)), np.sin(yaw / 2)])
+        return cls(np.array(change[:-1]), goals)
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        return self.goals[np.searchsorted(self.change_s, t_s, side="right") - 1]
+
+
 @dataclass(frozen=True)
 class EpisodeJob:
     """Everything one episode's flight depends on: it flies the same wherever and whenever it runs."""
@@ -48,14 +84,20 @@ class EpisodeJob:
     episode_seconds: float
     yaw_enabled: bool
     randomisation: RandomisationConfig | None
+    goal_seconds: float = 0.0  # a learnt controller's mean hold per goal (GoalSchedule); 0: one goal
 
 
 def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
     """One recorded episode: a random floor start, a random goal and an airframe drawn from the job's seed."""
     rng = np.random.default_rng([job.seed, zlib.crc32(job.prefix.encode()), job.index])
     start = random_floor_start(rng, job.yaw_enabled)
-    goal = np.array([rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
+    goal = np.array([*rng.uniform(-GOAL_XY_M, GOAL_XY_M, 2), HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
     flight_seed = int(rng.integers(2**31))
+    if job.goal_seconds > 0 and job.controller != "explore":
+        # A generator of its own, so that the episode's start, airframe and flight seed are those it had
+        # with one goal.
+        schedule_rng = np.random.default_rng([job.seed, zlib.crc32(job.prefix.encode()), job.index, 1])
+        goal = GoalSchedule.draw(schedule_rng, job.episode_seconds, job.goal_seconds, job.yaw_enabled)
     overrides = draw(job.randomisation, flight_seed, nominal_inertia()) if job.randomisation else None
     loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=job.yaw_enabled))
     flight = fly(job.controller, loop_config, start, goal, job.episode_seconds, seed=flight_seed, on_step=on_step,
@@ -77,9 +119,11 @@ def collect(
     prefix: str | None = None,
     randomisation: RandomisationConfig | None = None,
     workers: int = 1,
+    goal_seconds: float = 0.0,
 ) -> CollectionSummary:
     """Fly and record `minutes` of `controller` into folder `out`; episode names are `<prefix>-e0000`....
     With `randomisation`, each episode's airframe is drawn from its ranges (recorded in the episode's meta).
+    With `goal_seconds`, a controller other than the explorer gets a new goal about that often (GoalSchedule).
     With `workers` > 1 the episodes fly in that many processes, and come out the same as in one; this process
     writes each one as it lands, so an interruption loses only the episodes in flight."""
     if not (math.isfinite(minutes) and 0 < minutes <= 600):
@@ -88,6 +132,8 @@ def collect(
         raise ValueError(f"episode_seconds={episode_seconds!r} must be in [5, 600]")
     if workers < 1:
         raise ValueError(f"workers={workers!r} must be at least 1")
+    if not (goal_seconds == 0 or 1 <= goal_seconds <= episode_seconds):
+        raise ValueError(f"goal_seconds={goal_seconds!r} must be 0 (one goal) or in [1, episode_seconds]")
     prefix = prefix or f"{config}-s{seed}"
     LoopConfig(config=config)  # an unknown configuration fails here, before any flight
     n_episodes = math.ceil(minutes * 60 / episode_seconds)
@@ -108,7 +154,7 @@ def collect(
             bar.update(steps_per_episode)
         else:
             jobs.append(EpisodeJob(name, i, config, controller, seed, prefix, episode_seconds, yaw_enabled,
-                                   randomisation))  # fmt: skip
+                                   randomisation, goal_seconds))  # fmt: skip
 
     def progress(record, window) -> None:  # returning nothing: the flight goes on
         bar.update(1)

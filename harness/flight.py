@@ -19,7 +19,7 @@ from harness.tof.model import mode_range_m, reach_m
 from harness.world import LockstepClock, World, WorldConfig
 from learner.controller import TrimConfig
 from learner.devices import DeviceConfig, open_devices
-from learner.loop import FlightError, LoopConfig, OnboardLoop, StepRecord
+from learner.loop import FlightError, Goal, LoopConfig, OnboardLoop, StepRecord
 from learner.onboard import HOVER_HEIGHT_M, make_controller
 from learner.streams import StepWindow
 
@@ -54,11 +54,26 @@ def room_trim(trim: TrimConfig, world: WorldConfig, ranging: tuple[str, int] | N
     return replace(trim, room=room)
 
 
+def marker_follows(goal_at: Callable[[float], np.ndarray], world: World) -> Callable[[float], np.ndarray]:
+    """goal_at, moving the world's marker under each new goal as the person who sets the goals would."""
+    shown: list[np.ndarray] = []
+
+    def at(t_s: float) -> np.ndarray:
+        goal = np.asarray(goal_at(t_s))
+        if not shown or not np.array_equal(goal, shown[0]):
+            world.set_marker((goal[0], goal[1], goal[2] - HOVER_HEIGHT_M), goal[3:7])
+            shown[:] = [goal]
+        return goal
+
+    at(0.0)
+    return at
+
+
 def fly(
     controller: str,
     loop_config: LoopConfig,
     start: Start,
-    goal: np.ndarray,
+    goal: Goal,
     seconds: float,
     seed: int,
     world_config: WorldConfig | None = None,
@@ -70,8 +85,9 @@ def fly(
     faults: Sequence[FaultSpec] = (),
     failsafe_s: float = 0.0,
 ) -> Flight:
-    """Boot, arm, fly `controller` for `seconds` towards `goal` (7,: the pose to hover at), then land under PID
-    and disarm. The goal marker the mocap sees lies `marker`, by default HOVER_HEIGHT_M below the goal.
+    """Boot, arm, fly `controller` for `seconds` towards `goal` (7,: the pose to hover at, or that pose by the
+    seconds flown), then land under PID and disarm. The goal marker the mocap sees lies `marker`, by default
+    HOVER_HEIGHT_M below the goal, and follows a goal that moves.
     `on_step` may return True to end the flight early; `on_world` is handed the world before the flight.
     `overrides` change the airframe for this flight; `faults` (harness/faults/) are seeded from `seed`. When
     the onboard loop gives up (a FlightError), the world runs on for `failsafe_s` so the FC's failsafe acts."""
@@ -80,7 +96,10 @@ def fly(
     injector = Injector(faults, seed)
     overrides = injector.overrides(overrides, mass_properties(load_airframe(wc.sim.airframe).components).mass_kg)
     world = World(wc, start, seed=seed, overrides=overrides)
-    world.set_marker(marker or (goal[0], goal[1], goal[2] - HOVER_HEIGHT_M), goal[3:7])
+    if callable(goal):
+        goal = marker_follows(goal, world)
+    else:
+        world.set_marker(marker or (goal[0], goal[1], goal[2] - HOVER_HEIGHT_M), goal[3:7])
     injector.install(world)
     if on_world is not None:
         on_world(world)

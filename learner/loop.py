@@ -48,6 +48,7 @@ from learner.tof_layout import read_layout
 AUX_LOW, AUX_HIGH = 1000, 1900
 THROTTLE_OFF_US = 1000
 BATTERY_EVERY = 44  # ticks: about 400 ms, the paper's battery stream
+Goal = np.ndarray | Callable[[float], np.ndarray]  # the pose to hover at, or that pose by the seconds flown
 
 
 @dataclass(frozen=True)
@@ -217,14 +218,16 @@ class OnboardLoop:
         return pose[1][:3].copy(), (vel[1].copy() if vel else np.zeros(3)), yaw_of_one(*pose[1][3:].tolist())
 
     def fly(
-        self, seconds: float, goal: np.ndarray, on_step: Callable[[StepRecord, StepWindow], bool | None] | None = None
+        self, seconds: float, goal: Goal, on_step: Callable[[StepRecord, StepWindow], bool | None] | None = None
     ) -> list[StepRecord]:
         """Fly the controller for `seconds` (armed already) towards `goal` (7,), the pose to hover at: on the
-        drone, the goal marker's position raised by the hover height. Returns one record per 72 ms step;
-        `on_step` sees each and may return True to end the flight there."""
+        drone, the goal marker's position raised by the hover height; or a function of the seconds flown that
+        gives the goal at each step, as when the marker is moved during a flight. Returns one record per 72 ms
+        step; `on_step` sees each and may return True to end the flight there."""
+        goal_at = goal if callable(goal) else lambda _: goal
         self.pre.reset()
         self.shaper.reset()
-        self.controller.reset(goal)
+        self.controller.reset(goal_at(0.0))
         records: list[StepRecord] = []
         zeros = np.zeros((SUB_ACTIONS, 4))
         flying, chosen, previous = zeros, zeros, zeros
@@ -236,6 +239,7 @@ class OnboardLoop:
             t = t0 + tick * SUB_STEP_S
             self._tick_wait(t)
             if tick % SUB_ACTIONS == 0:
+                goal = np.asarray(goal_at(t - t0))
                 if self.tof is not None:
                     self._push("lidar", t, self.tof.poll().ranges_m)
                 window = assemble(self.buffers, self.config.config, t)
@@ -277,7 +281,7 @@ class OnboardLoop:
         return records
 
     def mission(
-        self, seconds: float, goal: np.ndarray, on_step: Callable | None = None, land: bool = True
+        self, seconds: float, goal: Goal, on_step: Callable | None = None, land: bool = True
     ) -> tuple[str, list[StepRecord]]:
         """Boot, arm, fly the controller for `seconds`, then land where it is under PID and disarm."""
         from learner.pid import PidController  # the landing is the PID's job whatever flew before

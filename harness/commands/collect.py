@@ -21,6 +21,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one episode (default 60)")
     p.add_argument("--yaw", choices=("off", "on"), default="off", help="yaw actuation (default off)")
     p.add_argument("--controller", default="explore", help="'explore' (PID), 'pid' or a checkpoint")
+    p.add_argument("--goal-seconds", type=float, default=0.0,
+                   help="a learnt controller gets a new goal about this often (default 0: one an episode)")  # fmt: skip
     p.add_argument("--randomise", type=Path, help="domain randomisation TOML ([randomisation] ranges)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="processes flying episodes side by side (default: all cores); same data")  # fmt: skip
@@ -30,7 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     randomisation = load_randomisation(args.randomise) if args.randomise else None
     summary = collect(args.out, args.config, args.minutes, args.controller, args.seed, args.episode_seconds,
-                      args.yaw == "on", randomisation=randomisation, workers=args.workers)  # fmt: skip
+                      args.yaw == "on", randomisation=randomisation, workers=args.workers,
+                      goal_seconds=args.goal_seconds)  # fmt: skip
     flown = summary.steps * STEP_S
     print(f"episodes written   {summary.written} to {args.out} ({summary.indexed} in its index)")
     print(f"flight recorded    {flown / 60:.2f} min, {summary.steps} steps of 72 ms")

@@ -51,13 +51,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pid-minutes", type=float, default=10.0)
     p.add_argument("--total-minutes", type=float, default=30.0)
     p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one PID exploration episode")
-    # A learnt controller's episode flies to one goal and hovers there: in 60 s episodes a round visits ten
-    # goals, and the drone hovers near the walls only where one of them happens to lie. There the readout of
-    # the MocapVel controller trained that way read the position 12 to 30 cm towards the centre. Two MocapVel
-    # pipelines that shared their PID data and round 0 flew the nine pairs 9/9, 8.4 cm with 20 s episodes and
-    # 8/9, 14.3 cm with 60 s (README, "Results so far").
+    # A learnt controller's episode with one goal flies to it and hovers there: in 60 s episodes a round visits
+    # ten goals, and the drone hovers near the walls only where one of them happens to lie. There the readout
+    # of the MocapVel controller trained that way read the position 12 to 30 cm towards the centre. Two
+    # MocapVel pipelines that shared their PID data and round 0 flew the nine pairs 9/9, 8.4 cm with 20 s
+    # episodes and 8/9, 14.3 cm with 60 s (README, "Results so far"). Goals that change within an episode
+    # (harness.collection.GoalSchedule) visit some three times as many.
     p.add_argument("--policy-episode-seconds", type=float, default=20.0,
-                   help="length of one learnt-controller episode (one random goal each)")  # fmt: skip
+                   help="length of one learnt-controller episode")  # fmt: skip
+    p.add_argument("--policy-goal-seconds", type=float, default=7.0,
+                   help="a learnt-controller episode gets a new goal about this often (0: one goal)")  # fmt: skip
     p.add_argument("--rounds", type=int, default=2, help="learnt-controller collection rounds after the first")
     p.add_argument("--iterations", type=int, help="model iterations of the first training (default: the preset's)")
     p.add_argument("--agent-iterations", type=int, help="controller iterations of the first training (the preset's)")
@@ -170,12 +173,11 @@ def run(args: argparse.Namespace) -> int:
     stages = Stages(out / "stages.json")
     yaw = args.yaw == "on"
 
-    def collect_with(controller: str, minutes: float, prefix: str, episode_seconds: float):
-        return lambda: collect(
-            data, args.config, minutes, controller, args.seed, episode_seconds, yaw, prefix, workers=args.workers
-        )
+    def collect_with(controller: str, minutes: float, prefix: str, episode_seconds: float, goal_seconds: float):
+        return lambda: collect(data, args.config, minutes, controller, args.seed, episode_seconds, yaw, prefix,
+                               workers=args.workers, goal_seconds=goal_seconds)  # fmt: skip
 
-    stages.run("collect_pid", collect_with("explore", args.pid_minutes, "pid", args.episode_seconds))
+    stages.run("collect_pid", collect_with("explore", args.pid_minutes, "pid", args.episode_seconds, 0.0))
     per_round = (args.total_minutes - args.pid_minutes) / max(args.rounds, 1)
     run_dirs = [out / f"train_r{r}" for r in range(args.rounds + 1)]
     controllers = [run_dir / "controller.pt" for run_dir in run_dirs]
@@ -186,7 +188,8 @@ def run(args: argparse.Namespace) -> int:
             f"train_r{r}", lambda run_dir=run_dir, cfg=cfg, warm=warm: train(cfg, data, run_dir, warm_start=warm)
         )
         if r < args.rounds and per_round > 0:
-            rollout = collect_with(str(controllers[r]), per_round, f"policy{r + 1}", args.policy_episode_seconds)
+            rollout = collect_with(str(controllers[r]), per_round, f"policy{r + 1}", args.policy_episode_seconds,
+                                   args.policy_goal_seconds)  # fmt: skip
             stages.run(f"collect_r{r + 1}", rollout)
     chosen = args.rounds
     if args.select_pairs > 0 and len(controllers) > 1:
