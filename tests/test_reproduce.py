@@ -8,12 +8,17 @@ import subprocess
 import sys
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from harness.collection import collect
+from harness.collection import GOAL_XY_M, GoalSchedule, collect
 from harness.commands.reproduce import best_round, publish
 from learner.episode import STEP_S, load_folder, save_episode
+from learner.onboard import HOVER_HEIGHT_M
+from learner.preprocess import yaw_of
 from learner.synthetic import flight
 from learner.train import load_config
 
@@ -34,7 +39,8 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "harness.cli", "reproduce", "--out", str(out), "--pid-minutes", "0.4",
            "--total-minutes", "0.8", "--rounds", "1", "--iterations", "30", "--train-config", "tiny",
-           "--episode-seconds", "12", "--policy-episode-seconds", "8", "--scenarios", str(scenario),
+           "--episode-seconds", "12", "--policy-episode-seconds", "8", "--policy-goal-seconds", "3",
+           "--scenarios", str(scenario),
            "--select-pairs", "1", "--workers", "1"]  # fmt: skip
     first = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr[-2000:]
@@ -43,11 +49,13 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     assert names == {"pid", "policy1"}  # the learnt controller flew the second round
     policy = [e for e in episodes if e.name.startswith("policy1")]
     assert all(e.meta["controller"].endswith("train_r0/controller.pt") for e in policy)
-    # Each kind of episode as long as asked: 12 s of PID exploration, 8 s (one goal each) of the learnt policy.
+    # Each kind of episode as long as asked: 12 s of PID exploration, 8 s of the learnt policy.
     for kind, seconds in (("pid", 12), ("policy1", 8)):
         steps = int(seconds / STEP_S)
         assert {len(e) for e in episodes if e.name.startswith(kind)} <= {steps, steps + 1}
     assert len(policy) == 3  # 0.4 minutes in 8 s episodes
+    # Holds of 1.5 to 4.5 s (--policy-goal-seconds 3): every 8 s episode of the policy has more than one goal.
+    assert all(len(np.unique(e.goal, axis=0)) >= 2 for e in policy)
     # Model, then controller iterations; the second round goes on from the first's model for a third as many
     # (--round-fraction 0.33) model iterations, and trains a fresh policy and critic for as many controller
     # iterations (warm_agent).
@@ -77,6 +85,50 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     assert list(stages) == ["collect_pid", "train_r0", "collect_r1", "train_r1", "select", "evaluate"]
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and again.stdout.count("done earlier") == 6  # nothing is redone
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    seconds=st.floats(5.0, 120.0),
+    hold=st.floats(1.0, 5.0),
+    yaw_enabled=st.booleans(),
+)
+def test_a_goal_schedule_covers_the_flight_with_scenario_like_goals(seed, seconds, hold, yaw_enabled):
+    schedule = GoalSchedule.draw(np.random.default_rng(seed), seconds, hold, yaw_enabled)
+    change, goals = schedule.change_s, schedule.goals
+    assert change[0] == 0.0 and len(goals) == len(change)
+    holds = np.diff(change)
+    assert np.all((holds >= 0.5 * hold) & (holds <= 1.5 * hold))
+    assert change[-1] < seconds <= change[-1] + 1.5 * hold  # the last goal holds to the end, none beyond it
+    assert np.all(np.abs(goals[:, :2]) <= GOAL_XY_M)
+    assert set(np.round(goals[:, 2] - HOVER_HEIGHT_M, 6)) <= {0.0, 0.3}  # over a marker on the floor or the box
+    assert np.allclose(np.linalg.norm(goals[:, 3:], axis=1), 1.0) and np.all(goals[:, 4:6] == 0)  # yaw only
+    assert np.any(yaw_of(goals[:, 3:]) != 0) == yaw_enabled
+    for k, (t0, goal) in enumerate(zip(change, goals, strict=True)):
+        t1 = change[k + 1] if k + 1 < len(change) else seconds
+        assert all(np.array_equal(schedule(t), goal) for t in (t0, (t0 + t1) / 2, np.nextafter(t1, t0)))
+
+
+def test_a_goal_that_moves_is_flown_recorded_and_shown_by_the_marker(tmp_path):
+    """The PID flying to the goal (controller "pid") with a new goal every 5 s or so: each step records the
+    goal it was flown to, the mocap sees the marker moved under it, and the drone flies to each one, and
+    reaches those it has 4 s for."""
+    collect(tmp_path, "mocapvel", 0.25, controller="pid", episode_seconds=15.0, seed=2, goal_seconds=5.0)
+    (ep,) = load_folder(tmp_path)
+    changes = np.flatnonzero(np.any(np.diff(ep.goal, axis=0) != 0, axis=1)) + 1
+    assert len(changes) >= 2
+    marker = ep.raw["goal"]  # (time, x, y, z, qw, qx, qy, qz) as the mocap delivered it, on the loop's clock
+    marker[:, 0] -= ep.meta["t0_s"]
+    for start, stop in zip([0, *changes], [*changes, len(ep)], strict=True):
+        goal = ep.goal[start]
+        assert np.all(ep.goal[start:stop] == goal)
+        shown = marker[(marker[:, 0] > ep.t_s[start] + 0.1) & (marker[:, 0] <= ep.t_s[stop - 1])]
+        assert len(shown) and np.allclose(shown[:, 1:4], goal[:3] - [0, 0, HOVER_HEIGHT_M], atol=0.01)
+        distance = np.linalg.norm(ep.position[start:stop] - goal[:3], axis=1)
+        assert distance[-1] < distance[0] - 0.2  # flown towards (here each goal lies a metre or more from the last)
+        if (stop - start) * STEP_S >= 4.0:
+            assert distance.min() < 0.3, (goal, distance.min())
 
 
 def test_a_data_folder_never_mixes_configurations(tmp_path):
