@@ -48,14 +48,16 @@ GOAL_XY_M = 1.2  # a random goal lies within this of the cage's centre in x and 
 class GoalSchedule:
     """Goals that change during a flight (learner.loop's Goal, a function of the seconds flown): the drone
     then flies between goals from the air as well as lifting off to the first, and hovers at more of them. A
-    goal is at one of the scenarios' hover heights, above a marker on the floor or on the box, and with yaw
-    enabled at a random yaw."""
+    goal is at one of the scenarios' hover heights, above a marker on the floor or on the box, and faces the
+    scenarios' fixed goal yaw, 0. With yaw active, random goal yaws were another task: the Mocap yaw-active
+    round-0 controller, trained on goals at yaw 0 from random start yaws, spent the last 5 s of its episodes
+    a median 77 deg off random goal yaws (8 deg off yaw 0)."""
 
     change_s: np.ndarray  # (K,) when each goal begins; the first at 0
     goals: np.ndarray  # (K, 7)
 
     @classmethod
-    def draw(cls, rng: np.random.Generator, seconds: float, mean_hold_s: float, yaw_enabled: bool) -> GoalSchedule:
+    def draw(cls, rng: np.random.Generator, seconds: float, mean_hold_s: float) -> GoalSchedule:
         """Holds uniform within half `mean_hold_s` of it, until `seconds` are covered."""
         change = [0.0]
         while change[-1] < seconds:
@@ -63,9 +65,7 @@ class GoalSchedule:
         n = len(change) - 1
         xy = rng.uniform(-GOAL_XY_M, GOAL_XY_M, (n, 2))
         z = HOVER_HEIGHT_M + rng.choice(MARKER_HEIGHTS_M, n)
-        yaw = rng.uniform(-math.pi, math.pi, n) if yaw_enabled else np.zeros(n)
-        goals = np.column_stack([xy, z, np.cos(yaw / 2), np.zeros((n, 2)), np.sin(yaw / 2)])
-        return cls(np.array(change[:-1]), goals)
+        return cls(np.array(change[:-1]), np.column_stack([xy, z, np.ones(n), np.zeros((n, 3))]))
 
     def __call__(self, t_s: float) -> np.ndarray:
         return self.goals[np.searchsorted(self.change_s, t_s, side="right") - 1]
@@ -97,7 +97,7 @@ def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
         # A generator of its own, so that the episode's start, airframe and flight seed are those it had
         # with one goal.
         schedule_rng = np.random.default_rng([job.seed, zlib.crc32(job.prefix.encode()), job.index, 1])
-        goal = GoalSchedule.draw(schedule_rng, job.episode_seconds, job.goal_seconds, job.yaw_enabled)
+        goal = GoalSchedule.draw(schedule_rng, job.episode_seconds, job.goal_seconds)
     overrides = draw(job.randomisation, flight_seed, nominal_inertia()) if job.randomisation else None
     loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=job.yaw_enabled))
     flight = fly(job.controller, loop_config, start, goal, job.episode_seconds, seed=flight_seed, on_step=on_step,

@@ -18,7 +18,6 @@ from harness.collection import GOAL_XY_M, GoalSchedule, collect
 from harness.commands.reproduce import best_round, publish
 from learner.episode import STEP_S, load_folder, save_episode
 from learner.onboard import HOVER_HEIGHT_M
-from learner.preprocess import yaw_of
 from learner.synthetic import flight
 from learner.train import load_config
 
@@ -92,10 +91,9 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     seed=st.integers(0, 2**32 - 1),
     seconds=st.floats(5.0, 120.0),
     hold=st.floats(1.0, 5.0),
-    yaw_enabled=st.booleans(),
 )
-def test_a_goal_schedule_covers_the_flight_with_scenario_like_goals(seed, seconds, hold, yaw_enabled):
-    schedule = GoalSchedule.draw(np.random.default_rng(seed), seconds, hold, yaw_enabled)
+def test_a_goal_schedule_covers_the_flight_with_scenario_like_goals(seed, seconds, hold):
+    schedule = GoalSchedule.draw(np.random.default_rng(seed), seconds, hold)
     change, goals = schedule.change_s, schedule.goals
     assert change[0] == 0.0 and len(goals) == len(change)
     holds = np.diff(change)
@@ -103,8 +101,7 @@ def test_a_goal_schedule_covers_the_flight_with_scenario_like_goals(seed, second
     assert change[-1] < seconds <= change[-1] + 1.5 * hold  # the last goal holds to the end, none beyond it
     assert np.all(np.abs(goals[:, :2]) <= GOAL_XY_M)
     assert set(np.round(goals[:, 2] - HOVER_HEIGHT_M, 6)) <= {0.0, 0.3}  # over a marker on the floor or the box
-    assert np.allclose(np.linalg.norm(goals[:, 3:], axis=1), 1.0) and np.all(goals[:, 4:6] == 0)  # yaw only
-    assert np.any(yaw_of(goals[:, 3:]) != 0) == yaw_enabled
+    assert np.all(goals[:, 3:] == [1, 0, 0, 0])  # the scenarios' fixed goal yaw
     for k, (t0, goal) in enumerate(zip(change, goals, strict=True)):
         t1 = change[k + 1] if k + 1 < len(change) else seconds
         assert all(np.array_equal(schedule(t), goal) for t in (t0, (t0 + t1) / 2, np.nextafter(t1, t0)))
