@@ -45,6 +45,7 @@ class Job:
     fault_case: int = -1  # index into the scenario's fault_cases; -1 flies without faults
     randomise: str | None = None  # a domain-randomisation TOML: the airframe is drawn per flight from the seed
     trim: str = "auto"  # a learnt controller's goal trim source (learner.controller.TrimConfig)
+    relative_position: str = "auto"  # and where its relative goal takes the position from (the same)
 
 
 @dataclass
@@ -96,7 +97,7 @@ def run_job(job: Job) -> FlightResult:
     if case is not None:
         result.fault, result.level = case.label, case.level
     loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=setting.yaw),
-                             trim=TrimConfig(source=job.trim))  # fmt: skip
+                             trim=TrimConfig(source=job.trim, relative_position=job.relative_position))  # fmt: skip
     truth: list[tuple[float, tuple, float, float]] = []
     name = f"{job.setting}-{job.config}-pair{pair.index}-r{job.repeat}" + (
         f"-{Path(job.scenario).stem}{job.fault_case}" if case is not None else "")  # fmt: skip

@@ -20,6 +20,13 @@ the trim integrates the offset between a position and the goal, and moves the go
 it. The position is measured where the configuration can: the mocap position, or for the LiDAR rows the one
 that the ToF ranges fix in the room's walls (learner.tof_position); else the filter's readout. It holds while
 the position is missing or frozen. `source = "off"` flies the policy alone, as the paper did.
+
+The relative goal (a model with vld `relative_goal`): the policy sees the goal minus the drone's position,
+and its velocity, in its heading frame. Imagination trained it on the readout's position, which is there the
+truth; in flight the readout is an estimate, and in the Mocap configurations, which observe no velocity, it
+read the position 15 to 42 cm off at the corner goals, and the drone held the read-out position at the goal.
+Where the configuration measures the position, the relative goal takes it from the mocap
+(`relative_position`), and the velocity and heading still from the readout.
 """
 
 from __future__ import annotations
@@ -57,6 +64,7 @@ class Controller(Protocol):
 
 
 TRIM_SOURCES = ("auto", "mocap", "tof", "readout", "off")
+RELATIVE_POSITIONS = ("auto", "mocap", "readout")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,10 +79,15 @@ class TrimConfig:
     still_mps: float = 0.1  # and only this slow: a steady offset, not a swing that the integral would feed
     limit_m: float = 0.2  # per axis
     room: RoomConfig = dataclasses.field(default_factory=RoomConfig)  # the walls that "tof" measures against
+    # The position the relative goal is taken from: "mocap" (measured), "readout" (the filter's, as the policy
+    # was trained); "auto": mocap where the configuration measures it. Independent of `source`.
+    relative_position: str = "auto"
 
     def __post_init__(self) -> None:
         if self.source not in TRIM_SOURCES:
             raise ValueError(f"trim source={self.source!r}: one of {TRIM_SOURCES}")
+        if self.relative_position not in RELATIVE_POSITIONS:
+            raise ValueError(f"trim relative_position={self.relative_position!r}: one of {RELATIVE_POSITIONS}")
         if not all(v >= 0 for v in (self.gain_per_s, self.radius_m, self.still_mps, self.limit_m)):
             raise ValueError(f"trim gain_per_s, radius_m, still_mps and limit_m must be >= 0: {self}")
 
@@ -147,6 +160,13 @@ class LearntController:
         if unusable[source]:
             raise ValueError(f"trim source {source!r}: {unusable[source]}")
         self.trim_cfg, self.trim_source = trim, source
+        relative = trim.relative_position
+        if relative == "auto":
+            relative = "mocap" if readout is not None and not unusable["mocap"] else "readout"
+        elif readout is None or unusable[relative]:
+            why = "it has no relative goal (its model has no relative_goal)" if readout is None else unusable[relative]
+            raise ValueError(f"relative_position {relative!r}: {why}")
+        self.relative_position = relative
         self.locator = TofLocator(tof_layout, trim.room) if source == "tof" else None
         self.columns = obs_columns(obs_slices, data.streams)
         self.obs_width = max(stop for _, stop in obs_slices.values())
@@ -193,7 +213,7 @@ class LearntController:
         goal = self._trimmed(goal, obs_step, feat)
         g = torch.from_numpy(goal_features(goal.astype(np.float32), self.data.goal_scale))[None]
         if feat is not None:
-            rel = relative_goal(feat, g, self.data.goal_scale, self.filter.cfg.relative_yaw)
+            rel = relative_goal(self._measured(feat, obs_step), g, self.data.goal_scale, self.filter.cfg.relative_yaw)
             g = torch.cat([g, rel], -1)
         out = self.policy(
             torch.cat([self.z, self.s], -1),
@@ -203,6 +223,18 @@ class LearntController:
             deterministic=not self.sample,
         )
         return out[0].clamp(-1.0, 1.0).numpy()
+
+    def _measured(self, feat: torch.Tensor, obs_step: np.ndarray) -> torch.Tensor:
+        """The readout's features with the mocap position in place of the read-out one (relative_position
+        "mocap"), while the mocap delivers; through a dropout, the readout's."""
+        if self.relative_position != "mocap":
+            return feat
+        position = mocap_position(obs_step[slice(*self.obs_slices["mocap_pose"])])
+        if not np.all(np.isfinite(position)):
+            return feat
+        out = feat.clone()
+        out[0, :3] = torch.from_numpy(position.astype(np.float32))
+        return out
 
     def _trimmed(self, goal: np.ndarray, obs_step: np.ndarray, feat: torch.Tensor | None) -> np.ndarray:
         """The goal moved against the integrated offset; a new goal starts a new trim."""

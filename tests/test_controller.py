@@ -1,5 +1,6 @@
 """The onboard controller: the interface's timing, agreement with the training filter for both action delays,
-the checkpoint round trip, what the checkpoint holds, wild inputs, and the goal trim's integral law."""
+the checkpoint round trip, what the checkpoint holds, wild inputs, the goal trim's integral law, and the
+position the relative goal is taken from."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from learner.mbac import AgentConfig, Policy
 from learner.preprocess import Preprocessor, mocap_position
 from learner.streams import STEP_S, STREAMS, StreamBuffer, assemble
 from learner.synthetic import flight
-from learner.vld import Filter, VLDConfig
+from learner.vld import TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal_dim
 
 VLD_CFG = VLDConfig(z_dim=5, s_dim=3, bases=3, hidden=(16,), init_window=3, h_dim=4)
 
@@ -235,3 +236,69 @@ def test_a_trim_that_cannot_work_is_refused():
 
 def parts_of(ctrl: LearntController) -> tuple:
     return ctrl.filter, ctrl.policy
+
+
+def with_readout(relative_position: str, streams: tuple[str, ...] = DataConfig().streams) -> LearntController:
+    """A controller whose model has a readout and the relative goal, as the committed ones do."""
+    torch.manual_seed(0)
+    cfg = VLDConfig(**{**VLD_CFG.__dict__, "reward_head": "readout", "relative_goal": True})
+    filt = Filter(cfg, obs_dim=OBS_WIDTH, act_dim=ACT_DIM)
+    policy = Policy(cfg.z_dim + cfg.s_dim, GOAL_DIM + relative_goal_dim(cfg), AgentConfig(hidden=(16,)))
+    readout = mlp(cfg.z_dim, TRUTH_FEATURES, cfg.hidden)
+    trim = TrimConfig(source="off", relative_position=relative_position)
+    return LearntController(filt, policy, DataConfig(streams=streams), SLICES, readout=readout, trim=trim)
+
+
+def relative_inputs(ctrl: LearntController, observations: list[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per step with a state: the relative goal the policy was given, and the readout's features."""
+    seen = []
+    forward = ctrl.policy.forward
+
+    def spy(state, committed, goal, **kw):
+        seen.append((goal[0, GOAL_DIM:].numpy().copy(), ctrl.readout(ctrl.z)[0].numpy().copy()))
+        return forward(state, committed, goal, **kw)
+
+    ctrl.policy.forward = spy
+    ctrl.reset(GOAL)
+    for obs in observations:
+        ctrl.act(obs, np.zeros((2, 8, 4), np.float32), GOAL)
+    return seen
+
+
+def heading_frame(feat: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """The goal minus `position`, turned by minus the read-out heading: what the policy sees first."""
+    c, s = feat[6:8] / np.hypot(*feat[6:8])
+    d = GOAL[:3] - position
+    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
+
+
+def test_the_relative_goal_takes_the_measured_position_and_the_readout_through_a_dropout():
+    """The drone hovers 10 cm off the goal; an untrained readout reads a position far from it. With "mocap"
+    (what "auto" is for a configuration with mocap) the policy's relative goal is the goal minus the measured
+    position, in the read-out heading, while the mocap delivers, and minus the read-out one through a
+    dropout; with "readout", always the read-out one. The velocity is the readout's either way."""
+    position = GOAL[:3] + np.array([0.1, -0.05, 0.0])
+    dropout = hover_obs(position)
+    dropout[slice(*SLICES["mocap_pose"])] = np.nan
+    observations = [*hovering(position, 6), dropout, *hovering(position, 2, seed=1)]
+    assert with_readout("auto").relative_position == "mocap"
+    for mode in ("mocap", "readout"):
+        seen = relative_inputs(with_readout(mode), observations)
+        assert len(seen) == len(observations) - VLD_CFG.init_window + 1
+        for k, (rel, feat) in enumerate(seen):
+            measured = mode == "mocap" and k != len(seen) - 3  # the dropout's step
+            expected = heading_frame(feat, position if measured else feat[:3])
+            assert np.abs(rel[:3] - expected).max() < 2e-3  # the tracker's noise, a fraction of a mm, aside
+            assert np.linalg.norm(feat[:3] - position) > 0.1  # so the two kinds of step differ
+            assert np.allclose(np.hypot(*rel[3:5]), np.hypot(*feat[3:5]), atol=1e-5) and rel[5] == feat[5]
+
+
+def test_a_relative_position_that_cannot_work_is_refused():
+    assert with_readout("auto", streams=("imu_attitude", "imu_acc")).relative_position == "readout"
+    with pytest.raises(ValueError, match="relative_position"):
+        TrimConfig(relative_position="gps")
+    with pytest.raises(ValueError, match="relative_position 'mocap': its configuration sees no mocap"):
+        with_readout("mocap", streams=("imu_attitude", "imu_acc"))
+    with pytest.raises(ValueError, match="relative_position 'readout': it has no relative goal"):
+        LearntController(*parts_of(trimmed(TrimConfig(source="off"))), DataConfig(), SLICES,
+                         trim=TrimConfig(source="off", relative_position="readout"))  # fmt: skip

@@ -17,7 +17,7 @@ from harness.report import write_report
 from harness.scenarios import load_scenario
 from harness.tof.layout import load_layout
 from learner.control import ControlLimits
-from learner.controller import TRIM_SOURCES, TrimConfig
+from learner.controller import RELATIVE_POSITIONS, TRIM_SOURCES, TrimConfig
 from learner.onboard import make_controller
 from learner.streams import CONFIGS
 
@@ -35,6 +35,9 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--randomise", type=Path, help="domain randomisation TOML: each flight's airframe drawn from it")
     p.add_argument("--trim", choices=TRIM_SOURCES, default="auto",
                    help="a learnt controller's goal trim: 'off' flies its policy alone, as the paper did")  # fmt: skip
+    p.add_argument("--relative-position", choices=RELATIVE_POSITIONS, default="auto",
+                   help="where a learnt controller's relative goal takes the drone's position from: the mocap's "
+                        "measurement (auto, where the configuration has one) or the filter's readout")  # fmt: skip
 
 
 def comma_list(text: str, option: str) -> list[str]:
@@ -49,7 +52,8 @@ def comma_list(text: str, option: str) -> list[str]:
 def configs_of(args: argparse.Namespace) -> list[str]:
     """The drone configurations of --config, once the shared flight options have been checked."""
     try:  # a bad spec or file fails here, not in every flight
-        make_controller(args.controller, {}, ControlLimits(), args.seed, TrimConfig(source=args.trim), load_layout())
+        trim = TrimConfig(source=args.trim, relative_position=args.relative_position)
+        make_controller(args.controller, {}, ControlLimits(), args.seed, trim, load_layout())
     except (ImportError, AttributeError) as e:
         raise ValueError(f"--controller {args.controller!r}: {e}") from e
     configs = comma_list(args.config, "--config")
@@ -62,13 +66,13 @@ def configs_of(args: argparse.Namespace) -> list[str]:
 
 
 def narrow(jobs: list[Job], args: argparse.Namespace) -> list[Job]:
-    """--pairs, --randomise and --trim applied to planned jobs."""
+    """--pairs, --randomise, --trim and --relative-position applied to planned jobs."""
     if args.pairs is not None:
         jobs = [j for j in jobs if j.pair < args.pairs]
     if args.randomise is not None:
         load_randomisation(args.randomise)  # a bad file fails here, not in every worker
         jobs = [replace(j, randomise=str(args.randomise)) for j in jobs]
-    return [replace(j, trim=args.trim) for j in jobs]
+    return [replace(j, trim=args.trim, relative_position=args.relative_position) for j in jobs]
 
 
 def fly_and_report(jobs: list[Job], args: argparse.Namespace, write: Callable[[list, float], Path]) -> int:
