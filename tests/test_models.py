@@ -1,5 +1,6 @@
 """The committed controllers under models/: onboard parts only, small, named after their row, and carrying
-the command and data budget that made them; and what the goal trim makes of the MocapVel one in flight."""
+the command and data budget that made them; what the goal trim makes of the MocapVel and LiDARVel ones in
+flight, and the measured position of the Mocap one."""
 
 from __future__ import annotations
 
@@ -68,3 +69,15 @@ def test_the_lidarvel_goal_trim_on_the_tof_fix_takes_the_offset_its_readout_leav
     assert alone.final_position_error_cm > 10 and readout.final_position_error_cm > 10
     assert tof.final_position_error_cm < 5
     assert tof.final_position_error_cm < min(alone.final_position_error_cm, readout.final_position_error_cm) / 2
+
+
+def test_the_committed_mocap_controller_reaches_the_corner_goal_from_the_measured_position():
+    """Pair 0 (a goal at (1, 1), 0.5 m from two walls): with its relative goal taken from the filter's readout,
+    the committed Mocap controller (trained on it) flies into a wall; from the measured mocap position, what it
+    flies with by default, it settles within 5 cm of the goal."""
+    model = next(m for m in MODELS if m.name == "mocap-yaw-off.pt")
+    scenarios = Path(__file__).resolve().parents[1] / "scenarios" / "fly_to_marker.toml"
+    job = Job(str(scenarios), "yaw_off", 0, 0, "mocap", str(model), job_seed(0, "yaw_off", 0, 0), 25.0)
+    readout, measured = run_job(replace(job, relative_position="readout")), run_job(job)
+    assert not readout.success and readout.hit_wall
+    assert measured.success and not measured.hit_wall and measured.final_position_error_cm < 5
