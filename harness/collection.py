@@ -4,8 +4,8 @@ already in the folder's index are kept and not flown again.
 
 The PID explorer chases its own random targets. A learnt controller is given its goals: one an episode, or
 with `goal_seconds` a new one every few seconds (GoalSchedule), as someone moving the marker would. One goal
-an episode left the data thin near the corners the scenarios fly to: the Mocap yaw-disabled pipeline's
-rounds recorded 43 steps within 0.3 m of the goal (-1.0, -0.8, 1.3) in 25,000, none at its height.
+an episode left the data thin near the corners the scenarios fly to: of the Mocap yaw-disabled pipeline's
+25,000 steps, 43 lay within 0.3 m of the goal (-1.0, -0.8, 1.3), and no learnt-controller goal at its height.
 """
 
 from __future__ import annotations
