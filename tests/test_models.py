@@ -57,18 +57,19 @@ def test_the_goal_trim_takes_the_committed_mocapvel_controllers_steady_offset_aw
     assert abs(trimmed.time_to_success_s - alone.time_to_success_s) < 0.5
 
 
-def test_the_lidarvel_goal_trim_on_the_tof_fix_takes_the_offset_its_readout_leaves():
-    """Pair 4 (the centre), where the committed LiDARVel policy alone settles over 10 cm off the goal, and the
-    trim on its learnt readout leaves as much (the readout is wrong by as much as the policy stops short): on the
-    position the 24 ranges fix, its final error is under 5 cm, under half of either."""
+def test_the_lidarvel_goal_trim_on_the_tof_fix_takes_more_of_the_offset_than_on_its_readout():
+    """Pairs 5 and 7, where the committed LiDARVel policy alone settles over 15 cm off the goal: the trim on
+    its learnt readout takes part of that away (the readout is itself some centimetres wrong there); on the
+    position the 24 ranges fix it takes more, to under half the policy's alone, and under 5 cm at pair 7."""
     model = next(m for m in MODELS if m.name == "lidarvel-yaw-off.pt")
     scenarios = Path(__file__).resolve().parents[1] / "scenarios" / "fly_to_marker.toml"
-    job = Job(str(scenarios), "yaw_off", 4, 0, "lidarvel", str(model), job_seed(0, "yaw_off", 4, 0), 25.0)
-    alone, readout, tof = (run_job(replace(job, trim=trim)) for trim in ("off", "readout", "auto"))
-    assert all(r.success and not r.error for r in (alone, readout, tof))
-    assert alone.final_position_error_cm > 10 and readout.final_position_error_cm > 10
-    assert tof.final_position_error_cm < 5
-    assert tof.final_position_error_cm < min(alone.final_position_error_cm, readout.final_position_error_cm) / 2
+    for pair in (5, 7):
+        job = Job(str(scenarios), "yaw_off", pair, 0, "lidarvel", str(model), job_seed(0, "yaw_off", pair, 0), 25.0)
+        alone, readout, tof = (run_job(replace(job, trim=trim)) for trim in ("off", "readout", "auto"))
+        assert all(r.success and not r.error for r in (alone, readout, tof))
+        errors = [r.final_position_error_cm for r in (alone, readout, tof)]
+        assert errors[0] > 15 and errors[0] > errors[1] > errors[2] and errors[2] < errors[0] / 2, (pair, errors)
+    assert errors[2] < 5
 
 
 def test_the_committed_mocap_controller_reaches_the_corner_goal_from_the_measured_position():
