@@ -65,6 +65,11 @@ class Controller(Protocol):
 
 TRIM_SOURCES = ("auto", "mocap", "tof", "readout", "off")
 RELATIVE_POSITIONS = ("auto", "mocap", "readout")
+# The speed gate per trim source. The LiDAR rows' policies wander about the goal faster than the Mocap rows' (the
+# median true speed over a flight's last 4 s, four drawn pairs: 0.09 to 0.17 m/s against 0.04 to 0.10; the ToF
+# fix's speed follows the truth's), so at 0.1 m/s their trim held for most of the hold and had not taken
+# the offset when the final error was measured.
+STILL_MPS = {"mocap": 0.1, "readout": 0.1, "tof": 0.2, "off": 0.0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,7 +81,8 @@ class TrimConfig:
     source: str = "auto"
     gain_per_s: float = 1.0  # trim per second per metre of offset: a time constant of about a second
     radius_m: float = 0.3  # integrates only this close to the goal, so the approach winds nothing up
-    still_mps: float = 0.1  # and only this slow: a steady offset, not a swing that the integral would feed
+    # And only this slow: a steady offset, not a swing that the integral would feed. None: STILL_MPS[source].
+    still_mps: float | None = None
     limit_m: float = 0.2  # per axis
     room: RoomConfig = dataclasses.field(default_factory=RoomConfig)  # the walls that "tof" measures against
     # The position the relative goal is taken from: "mocap" (measured), "readout" (the filter's, as the policy
@@ -88,7 +94,8 @@ class TrimConfig:
             raise ValueError(f"trim source={self.source!r}: one of {TRIM_SOURCES}")
         if self.relative_position not in RELATIVE_POSITIONS:
             raise ValueError(f"trim relative_position={self.relative_position!r}: one of {RELATIVE_POSITIONS}")
-        if not all(v >= 0 for v in (self.gain_per_s, self.radius_m, self.still_mps, self.limit_m)):
+        still = () if self.still_mps is None else (self.still_mps,)
+        if not all(v >= 0 for v in (self.gain_per_s, self.radius_m, *still, self.limit_m)):
             raise ValueError(f"trim gain_per_s, radius_m, still_mps and limit_m must be >= 0: {self}")
 
 
@@ -160,6 +167,7 @@ class LearntController:
         if unusable[source]:
             raise ValueError(f"trim source {source!r}: {unusable[source]}")
         self.trim_cfg, self.trim_source = trim, source
+        self.still_mps = STILL_MPS[source] if trim.still_mps is None else trim.still_mps
         relative = trim.relative_position
         if relative == "auto":
             relative = "mocap" if readout is not None and not unusable["mocap"] else "readout"
@@ -256,7 +264,7 @@ class LearntController:
         self.last_position = position
         cfg = self.trim_cfg
         # NaN (a mocap dropout, or the step after one) compares false: the trim holds, as it does while frozen.
-        if not frozen and np.linalg.norm(offset) <= cfg.radius_m and speed <= cfg.still_mps:
+        if not frozen and np.linalg.norm(offset) <= cfg.radius_m and speed <= self.still_mps:
             self.trim = np.clip(self.trim + cfg.gain_per_s * STEP_S * offset, -cfg.limit_m, cfg.limit_m)
         return np.concatenate([goal[:3] - self.trim, goal[3:]])
 

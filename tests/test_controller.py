@@ -156,7 +156,7 @@ def fly_beside(trim: TrimConfig, observations: list[np.ndarray], goals: list[np.
         position = mocap_position(pose)
         offset = position - goal[:3]
         live = last_pose is not None and not np.array_equal(pose, last_pose)
-        still = last is not None and np.linalg.norm(position - last) <= trim.still_mps * STEP_S
+        still = last is not None and np.linalg.norm(position - last) <= ctrl.still_mps * STEP_S
         if live and still and np.linalg.norm(offset) <= trim.radius_m:  # hovering near the goal, seen live
             expected = np.clip(expected + trim.gain_per_s * STEP_S * offset, -trim.limit_m, trim.limit_m)
         if k >= VLD_CFG.init_window - 1:  # the trim starts with the filter's state

@@ -144,13 +144,15 @@ GOAL = np.array([0.3, -0.2, 1.0, 1.0, 0.0, 0.0, 0.0])
 DIRECTIONS = np.array([m.direction for m in LAYOUT.sensors])
 
 
-def lidar_hover(position, steps: int, seed: int = 0) -> tuple[list[np.ndarray], dict[str, tuple[int, int]]]:
-    """`steps` LiDARVel observations of a drone hovering level at `position`, facing +x (the harness's noise-free
-    ranges with 2 mm of noise each step, through the onboard preprocessing), and the observation's slices."""
+def lidar_hover(position, steps: int, seed: int = 0, velocity=(0.0, 0.0, 0.0)
+                ) -> tuple[list[np.ndarray], dict[str, tuple[int, int]]]:  # fmt: skip
+    """`steps` LiDARVel observations of a drone hovering level at `position` (or drifting from it at `velocity`),
+    facing +x (the harness's noise-free ranges with 2 mm of noise each step, through the onboard preprocessing),
+    and the observation's slices."""
     rng, pre = np.random.default_rng(seed), Preprocessor("lidarvel", DIRECTIONS)
-    ranges = emulated_ranges(position, 0.0, 0.0, 0.0)
     out = []
     for k in range(steps):
+        ranges = emulated_ranges(np.asarray(position) + np.asarray(velocity) * k * STEP_S, 0.0, 0.0, 0.0)
         bufs = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
         t0 = k * STEP_S
         for j in range(8):
@@ -165,12 +167,14 @@ def lidar_hover(position, steps: int, seed: int = 0) -> tuple[list[np.ndarray], 
     return out, pre.slices
 
 
-def lidar_controller(obs_width: int, slices, tof_layout=LAYOUT, source: str = "auto") -> LearntController:
+def lidar_controller(obs_width: int, slices, tof_layout=LAYOUT, source: str = "auto", still_mps: float | None = None
+                     ) -> LearntController:  # fmt: skip
     torch.manual_seed(0)
     filt = Filter(VLD_CFG, obs_dim=obs_width, act_dim=ACT_DIM)
     policy = Policy(VLD_CFG.z_dim + VLD_CFG.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
     data = load_config("lidarvel").data
-    return LearntController(filt, policy, data, slices, trim=TrimConfig(source=source), tof_layout=tof_layout)
+    trim = TrimConfig(source=source, still_mps=still_mps)
+    return LearntController(filt, policy, data, slices, trim=trim, tof_layout=tof_layout)
 
 
 def test_the_lidar_goal_trim_integrates_the_offset_the_ranges_measure_and_holds_while_they_repeat():
@@ -190,6 +194,23 @@ def test_the_lidar_goal_trim_integrates_the_offset_the_ranges_measure_and_holds_
     assert trims[19] == pytest.approx(offset * 17 * STEP_S, abs=2e-3)
     assert all(np.array_equal(t, trims[19]) for t in trims[20:26])
     assert trims[-1] == pytest.approx(offset * 27 * STEP_S, abs=3e-3)
+
+
+def test_the_lidar_goal_trim_integrates_through_a_slow_drift_that_the_mocap_gate_holds_for():
+    """The LiDAR policies wander about the goal at 0.1 to 0.2 m/s (learner.controller.STILL_MPS): drifting
+    through it at 0.15 m/s in x, the ToF trim integrates (its gate is 0.2 m/s), and with the Mocap rows' 0.1
+    m/s it holds at zero."""
+    live, slices = lidar_hover(GOAL[:3] + np.array([-0.12, 0.05, 0.0]), 20, velocity=(0.15, 0.0, 0.0))
+    trims = {}
+    for still in (None, 0.1):
+        ctrl = lidar_controller(live[0].size, slices, still_mps=still)
+        ctrl.reset(GOAL)
+        for obs in live:
+            ctrl.act(obs, np.zeros((2, 8, 4), np.float32), GOAL)
+        trims[still] = ctrl.trim.copy()
+    # y: 5 cm a step for the steps after the first with a state and after the moving average caught up
+    assert trims[None][1] > 0.05 * 10 * STEP_S and abs(trims[None][0]) < 0.02
+    assert np.array_equal(trims[0.1], np.zeros(3))
 
 
 def test_a_tof_trim_needs_the_layout():
