@@ -176,7 +176,7 @@ class LearntController:
             raise ValueError(f"relative_position {relative!r}: {why}")
         self.relative_position = relative
         self.locator = TofLocator(tof_layout, trim.room) if source == "tof" else None
-        self.columns = obs_columns(obs_slices, data.streams)
+        self.columns = obs_columns(obs_slices, data.streams, data.imu_yaw)
         self.obs_width = max(stop for _, stop in obs_slices.values())
         self.reset(np.array([0, 0, 1, 1, 0, 0, 0], np.float32))
 

@@ -38,6 +38,12 @@ class DataConfig:
     # an action flown in (t, t+1] shows in the velocity mostly at t+2 (the 54 ms command smoothing, the angle
     # loop, the mocap's backward difference), and estimate_action_delay picks 1 on the harness's PID flights.
     action_delay: int = 1
+    # The IMU attitude's yaw columns (MSP_ATTITUDE's heading, normalised over -180..180 deg). With yaw active
+    # they jump from one end to the other whenever the drone turns through 180 deg: 76 times in the 8330 steps
+    # of the Mocap yaw-active PID data, which alone would give the model a held-out 1-step error of some
+    # 0.0024 (the yaw-active Mocap models ended at 0.0026, the yaw-disabled at 0.0004). The mocap configurations
+    # see the yaw without the jump in the pose's rotation (6D), so their presets leave these columns out.
+    imu_yaw: bool = True
 
 
 def goal_yaw(goal: np.ndarray) -> np.ndarray:
@@ -53,14 +59,21 @@ def goal_features(goal: np.ndarray, goal_scale: float) -> np.ndarray:
     return np.concatenate([pos, np.cos(yaw)[..., None], np.sin(yaw)[..., None]], -1).astype(np.float32)
 
 
-def select_obs(ep: Episode, streams: tuple[str, ...]) -> np.ndarray:
+def select_obs(ep: Episode, streams: tuple[str, ...], imu_yaw: bool = True) -> np.ndarray:
     """The columns of the chosen streams, in the configured order: (T, D)."""
-    return np.concatenate([ep.stream(name) for name in streams], axis=1).astype(np.float32)
+    return ep.obs[:, obs_columns(ep.obs_slices, streams, imu_yaw)].astype(np.float32)
 
 
-def obs_columns(obs_slices: dict[str, tuple[int, int]], streams: tuple[str, ...]) -> np.ndarray:
-    """Indices into a full obs row of the chosen streams (the controller picks them out of obs_step)."""
-    return np.concatenate([np.arange(*obs_slices[name]) for name in streams])
+def obs_columns(obs_slices: dict[str, tuple[int, int]], streams: tuple[str, ...], imu_yaw: bool = True) -> np.ndarray:
+    """Indices into a full obs row of the chosen streams (the controller picks them out of obs_step); without
+    `imu_yaw` (DataConfig), less the yaw of each IMU attitude sample (roll, pitch, yaw)."""
+    columns = []
+    for name in streams:
+        index = np.arange(*obs_slices[name])
+        if name == "imu_attitude" and not imu_yaw:
+            index = index[(index - index[0]) % 3 != 2]
+        columns.append(index)
+    return np.concatenate(columns)
 
 
 def split_episodes(episodes: list[Episode], val_fraction: float, seed: int) -> tuple[list[Episode], list[Episode]]:
@@ -81,7 +94,7 @@ class Windows:
         self.episodes = [e for e in episodes if len(e) >= cfg.window + 1]
         if not self.episodes:
             raise ValueError(f"no episode is longer than the {cfg.window}-step window plus one")
-        self.x = [select_obs(e, cfg.streams) for e in self.episodes]
+        self.x = [select_obs(e, cfg.streams, cfg.imu_yaw) for e in self.episodes]
         self.acts = [e.actions.reshape(len(e), ACT_DIM) for e in self.episodes]
         # A window starts at t >= 1 so that actions[t-1] (committed, and u_t when action_delay = 1) exists.
         self.starts = [len(e) - cfg.window for e in self.episodes]

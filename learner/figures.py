@@ -13,13 +13,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
+from learner.data import obs_columns
 from learner.episode import STEP_S
 from learner.vld import VLD
 
 ONE_SECOND = round(1.0 / STEP_S)  # 14 steps of 72 ms
 
 
-def column_index(spec: str, streams: tuple[str, ...], obs_slices: dict[str, tuple[int, int]]) -> int:
+def column_index(spec: str, streams: tuple[str, ...], obs_slices: dict[str, tuple[int, int]],
+                 imu_yaw: bool = True) -> int:  # fmt: skip
     """'mocap_pose[2]' -> its column in the model's observation (the chosen streams, concatenated)."""
     m = re.fullmatch(r"(\w+)\[(\d+)\]", spec)
     if m is None or m.group(1) not in streams:
@@ -28,8 +30,10 @@ def column_index(spec: str, streams: tuple[str, ...], obs_slices: dict[str, tupl
     width = obs_slices[name][1] - obs_slices[name][0]
     if i >= width:
         raise ValueError(f"figure column {spec!r}: stream {name} has {width} columns")
-    offset = sum(obs_slices[s][1] - obs_slices[s][0] for s in streams[: streams.index(name)])
-    return offset + i
+    at = np.flatnonzero(obs_columns(obs_slices, streams, imu_yaw) == obs_slices[name][0] + i)
+    if at.size == 0:
+        raise ValueError(f"figure column {spec!r}: the model does not see it (imu_yaw = false)")
+    return int(at[0])
 
 
 @torch.no_grad()

@@ -147,7 +147,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "mocap": _merge(
         CPU_BUDGET,
         {
-            "data": {"streams": ["mocap_pose", *IMU]},
+            "data": {"streams": ["mocap_pose", *IMU], "imu_yaw": False},  # see DataConfig.imu_yaw
             "vld": {"init_encoder": "rnn", "init_window": 8},
             "figure_columns": ["mocap_pose[0]", "mocap_pose[1]", "mocap_pose[2]"],
         },
@@ -267,7 +267,7 @@ def train(
     windows, val = Windows(train_eps, cfg.data), Windows(val_eps, cfg.data).all_windows()
     val = {k: torch.from_numpy(v).to(device) for k, v in val.items()}
     obs_slices, obs_dim = episodes[0].obs_slices, windows.x[0].shape[1]
-    figure_columns = {c: column_index(c, cfg.data.streams, obs_slices) for c in cfg.figure_columns}
+    figure_columns = {c: column_index(c, cfg.data.streams, obs_slices, cfg.data.imu_yaw) for c in cfg.figure_columns}
 
     # Model, agent, optimisers: three Adams, so the actor's loss can never move the model or the critic.
     model = VLD(cfg.vld, obs_dim, ACT_DIM, GOAL_DIM).to(device)

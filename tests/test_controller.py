@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from learner.controller import Controller, LearntController, TrimConfig, load_controller, save_controller
-from learner.data import ACT_DIM, GOAL_DIM, DataConfig, obs_columns
+from learner.data import ACT_DIM, GOAL_DIM, DataConfig, select_obs
 from learner.mbac import AgentConfig, Policy
 from learner.preprocess import Preprocessor, mocap_position
 from learner.streams import STEP_S, STREAMS, StreamBuffer, assemble
@@ -19,11 +19,12 @@ from learner.vld import TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal_di
 VLD_CFG = VLDConfig(z_dim=5, s_dim=3, bases=3, hidden=(16,), init_window=3, h_dim=4)
 
 
-def controller(delay: int = 0, sample: bool = False, encoder: str = "mlp") -> LearntController:
+def controller(delay: int = 0, sample: bool = False, encoder: str = "mlp", imu_yaw: bool = True) -> LearntController:
     torch.manual_seed(0)
     ep = flight("c", steps=10)
-    data = DataConfig(action_delay=delay)
-    filt = Filter(VLDConfig(**{**VLD_CFG.__dict__, "init_encoder": encoder}), obs_dim=17, act_dim=ACT_DIM)
+    data = DataConfig(action_delay=delay, imu_yaw=imu_yaw)
+    obs_dim = 17 if imu_yaw else 16  # the synthetic flight's one IMU sample: roll, pitch, yaw
+    filt = Filter(VLDConfig(**{**VLD_CFG.__dict__, "init_encoder": encoder}), obs_dim=obs_dim, act_dim=ACT_DIM)
     policy = Policy(VLD_CFG.z_dim + VLD_CFG.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
     return LearntController(filt, policy, data, ep.obs_slices, sample=sample, seed=3)
 
@@ -50,18 +51,20 @@ def test_the_learnt_controller_satisfies_the_interface():
 
 
 @pytest.mark.parametrize("delay", [0, 1])
-@pytest.mark.parametrize("encoder", ["mlp", "rnn"])
-def test_the_onboard_filter_matches_the_training_filter(delay, encoder):
+@pytest.mark.parametrize(("encoder", "imu_yaw"), [("mlp", True), ("rnn", True), ("rnn", False)])
+def test_the_onboard_filter_matches_the_training_filter(delay, encoder, imu_yaw):
     """Step by step, the controller's state equals the training filter run over the same recorded window with
-    the model-aligned controls: the onboard loop and the training data agree on which action drives which step."""
-    ctrl = controller(delay, encoder=encoder)
+    the model-aligned controls: the onboard loop and the training data agree on which action drives which step,
+    and on the columns the model sees (without the IMU yaw, as the mocap preset)."""
+    ctrl = controller(delay, encoder=encoder, imu_yaw=imu_yaw)
     ep = flight("replay", steps=13, seed=2)
     fly(ctrl, steps=12)
-    cols = obs_columns(ep.obs_slices, ctrl.data.streams)
+    x = select_obs(ep, ctrl.data.streams, imu_yaw)[:12]
+    assert x.shape[1] == (17 if imu_yaw else 16)
     acts = np.concatenate([np.zeros((1, ACT_DIM), np.float32), ep.actions.reshape(-1, ACT_DIM)])  # acts[k] = a[k-1]
     u = acts[1 - delay : 1 - delay + 12]
     with torch.no_grad():
-        out = ctrl.filter.run(torch.from_numpy(ep.obs[None, :12, cols]), torch.from_numpy(u[None]), mean_only=True)
+        out = ctrl.filter.run(torch.from_numpy(x[None]), torch.from_numpy(u[None]), mean_only=True)
     torch.testing.assert_close(ctrl.z, out["z"][:, -1], rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(ctrl.s, out["s"][:, -1], rtol=1e-5, atol=1e-5)
 

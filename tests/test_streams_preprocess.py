@@ -9,6 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from learner.data import obs_columns
+from learner.figures import column_index
 from learner.preprocess import (
     BackwardDifference,
     LidarFilter,
@@ -21,6 +23,7 @@ from learner.preprocess import (
     yaw_of,
 )
 from learner.streams import CONFIGS, STREAMS, StreamBuffer, assemble
+from learner.train import load_config
 
 
 def quat_yaw(yaw: float) -> np.ndarray:
@@ -147,6 +150,42 @@ def test_preprocessor_mocapvel_layout_and_values():
     assert obs[96:99] == pytest.approx([10 / 180, -5 / 180, -90 / 180], abs=1e-6)  # yaw 270 -> -90
     assert obs[144] == pytest.approx(0.0)
     assert obs.dtype == np.float32 and np.all(np.abs(obs) <= 1.0)
+
+
+def mocap_turn(yaws_deg: np.ndarray) -> tuple[np.ndarray, dict[str, tuple[int, int]]]:
+    """Mocap observations of a drone at (1.0, 0.5, 1.2), rolled 10 and pitched -5 deg, turning through the given
+    headings (one a step), as the tracker and MSP_ATTITUDE (0..360 deg) report them."""
+    pre, rows = Preprocessor("mocap"), []
+    for k, yaw in enumerate(yaws_deg):
+        bufs = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
+        for j in range(8):
+            t = k * 0.072 + 0.009 * (j + 1)
+            bufs["mocap_pose"].push(t, [1.0, 0.5, 1.2, *quat_yaw(math.radians(yaw))])
+            bufs["imu_attitude"].push(t, [10.0, -5.0, yaw % 360])
+            bufs["imu_acc"].push(t, [0.0, 0.0, 1.0])
+        bufs["battery"].push(k * 0.072 + 0.05, [14.8])
+        bufs["goal"].push(k * 0.072 + 0.07, [0, 0, 1, 1, 0, 0, 0])
+        rows.append(pre(assemble(bufs, "mocap", (k + 1) * 0.072)))
+    return np.array(rows), pre.slices
+
+
+def test_the_mocap_model_sees_a_turn_through_180_degrees_without_the_imu_yaw_jump():
+    """MSP_ATTITUDE's heading, normalised over -180..180 deg, jumps from one end to the other as the drone turns
+    through 180 deg; the mocap preset leaves those columns out (DataConfig.imu_yaw), and keeps the roll and
+    pitch, and the pose's rotation, which turns smoothly."""
+    obs, slices = mocap_turn(np.arange(170.0, 191.0, 2.0))
+    data = load_config("mocap").data
+    assert not data.imu_yaw
+    seen, full = obs[:, obs_columns(slices, data.streams, data.imu_yaw)], obs[:, obs_columns(slices, data.streams)]
+    assert full.shape[1] - seen.shape[1] == 8  # one yaw per IMU sample
+    assert np.abs(np.diff(full, axis=0)).max() > 1.9  # the jump, +1 to -1
+    assert np.abs(np.diff(seen, axis=0)).max() < 0.05  # 2 deg a step, in the rotation's cos and sin
+    imu = obs_columns(slices, ("imu_attitude",), imu_yaw=False)
+    assert obs[:, imu] == pytest.approx(np.tile([10 / 180, -5 / 180], (len(obs), 8)), abs=1e-6)
+    # The training figures name a column by its stream; the model's index of the second sample's roll:
+    assert column_index("imu_attitude[3]", data.streams, slices, imu_yaw=False) == 72 + 2
+    with pytest.raises(ValueError, match="does not see it"):
+        column_index("imu_attitude[2]", data.streams, slices, imu_yaw=False)
 
 
 def test_lidar_configs_need_the_sensor_directions():
