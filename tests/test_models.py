@@ -1,6 +1,6 @@
 """The committed controllers under models/: onboard parts only, small, named after their row, and carrying
 the command and data budget that made them; what the goal trim makes of the MocapVel and LiDARVel ones in
-flight, and the measured position of the Mocap one."""
+flight, the measured position of the Mocap one, and the Mocap yaw-active one at a half turn."""
 
 from __future__ import annotations
 
@@ -82,3 +82,15 @@ def test_the_committed_mocap_controller_reaches_the_corner_goal_from_the_measure
     readout, measured = run_job(replace(job, relative_position="readout")), run_job(job)
     assert not readout.success and readout.hit_wall
     assert measured.success and not measured.hit_wall and measured.final_position_error_cm < 5
+
+
+def test_the_committed_mocap_yaw_active_controller_turns_166_degrees_and_settles_at_the_goal():
+    """Pair 3 of the yaw-active setting starts facing -166 deg from a goal yaw of 0. The controller that the
+    model without the IMU's yaw made (DataConfig.imu_yaw, which jumps at 180 deg in the PID data) settles
+    within 6 cm and 10 deg of it; the one it replaced, whose model saw the jump, 25.4 cm off."""
+    model = next(m for m in MODELS if m.name == "mocap-yaw-on.pt")
+    assert load_controller(model).data.imu_yaw is False
+    scenarios = Path(__file__).resolve().parents[1] / "scenarios" / "fly_to_marker.toml"
+    result = run_job(Job(str(scenarios), "yaw_on", 3, 0, "mocap", str(model), job_seed(0, "yaw_on", 3, 0), 25.0))
+    assert result.success and not result.hit_wall
+    assert result.final_position_error_cm < 6 and result.final_yaw_error_deg < 10
