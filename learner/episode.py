@@ -94,11 +94,6 @@ class Episode:
         if np.any(np.abs(self.actions) > 1.0 + 1e-6):
             raise EpisodeError(f"{self.name}: actions outside the normalised range [-1, 1]")
 
-    def stream(self, name: str) -> np.ndarray:
-        """The obs columns of one stream, (T, dims)."""
-        start, stop = self.obs_slices[name]
-        return self.obs[:, start:stop]
-
 
 def atomic_write(path: Path, write) -> None:
     """`write(fh)` into a temporary file beside `path`, synced, then renamed over it: a crash or kill -9

@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 
+from learner.data import select_obs
 from learner.episode import STEP_S, Episode, EpisodeError, load_episode, load_folder, read_index, save_episode
 from learner.reward import reward
 
@@ -42,7 +43,7 @@ def test_round_trip_keeps_every_array_and_the_index(tmp_path):
     np.testing.assert_array_equal(back.raw["battery"], ep.raw["battery"])
     assert back.obs_slices == ep.obs_slices and back.meta == ep.meta and back.config == "mocapvel"
     assert read_index(tmp_path)["ep0000"]["steps"] == 50
-    np.testing.assert_array_equal(back.stream("battery"), ep.obs[:, 7:10])
+    np.testing.assert_array_equal(select_obs(back, ("battery",)), ep.obs[:, 7:10])
 
 
 def test_reward_matches_the_papers_formula_by_hand():
