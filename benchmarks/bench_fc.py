@@ -18,8 +18,8 @@ from collections.abc import Callable
 from harness.fc.board import Board
 from harness.fc.transport import LinkPipe
 from harness.sim import Sim, SimConfig, Start, trim_hover_command
-from learner.msp import MspFrame, encode
-from learner.msp.commands import MSP_SET_RAW_RC
+from learner.onboard.msp import MspFrame, encode
+from learner.onboard.msp.commands import MSP_SET_RAW_RC
 
 REPEATS = 9
 STEPS = 4000  # 2 s simulated per repeat

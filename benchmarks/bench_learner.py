@@ -4,7 +4,7 @@ Prints one figure per line, each followed by a baseline measured in the same run
   onboard_step_ms         median filter + policy step of the controller at batch 1, one thread (goal <= 2 ms);
                           baseline: one 2-layer 128-wide MLP forward at batch 1, the framework's per-call floor
   tof_fix_ms              median ToF position fix of a hovering drone, as the LiDAR rows' goal trim makes one
-                          every step (learner.tof_position); baseline: the onboard step above
+                          every step (learner.onboard.tof_position); baseline: the onboard step above
   model_iters_per_s       model updates (ELBO + reward, backprop through 40 steps, Adam) at batch 64;
                           baseline: a deterministic GRU of the same width trained on the same windows
   controller_iters_per_s  actor + critic updates (filter pass, the preset's 25 imagined steps, both optimisers) at
@@ -25,15 +25,18 @@ import time
 import numpy as np
 import torch
 
-from learner.controller import LearntController
-from learner.data import ACT_DIM, GOAL_DIM, Windows
-from learner.devices import layout_path
-from learner.mbac import Policy, Value, actor_gradients, agent_losses, polyak
-from learner.synthetic import flight, flights
-from learner.tof_layout import read_layout
-from learner.tof_position import TofLocator, body_to_room
-from learner.train import imagination_starts, load_config
-from learner.vld import VLD, mlp, model_loss, relative_goal_dim
+from learner.model.agent import Policy, Value
+from learner.model.inputs import ACT_DIM, GOAL_DIM
+from learner.model.vld import VLD, mlp, relative_goal_dim
+from learner.onboard.controller import LearntController
+from learner.onboard.devices import layout_path
+from learner.onboard.tof_layout import read_layout
+from learner.onboard.tof_position import TofLocator, body_to_room
+from learner.training.imagination import actor_gradients, agent_losses, polyak
+from learner.training.losses import model_loss
+from learner.training.synthetic import flight, flights
+from learner.training.train import imagination_starts, load_config
+from learner.training.windows import Windows
 
 
 def per_second(fn, repeats: int) -> float:

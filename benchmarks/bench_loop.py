@@ -26,10 +26,10 @@ import numpy as np
 from harness.collection import collect
 from harness.sim import Start
 from harness.world import LockstepClock, World, WorldConfig
-from learner.devices import DeviceConfig, open_devices
-from learner.loop import LoopConfig, OnboardLoop
-from learner.onboard import make_controller
-from learner.streams import STEP_S
+from learner.onboard.controller import make_controller
+from learner.onboard.devices import DeviceConfig, open_devices
+from learner.onboard.loop import LoopConfig, OnboardLoop
+from learner.timing import STEP_S
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_fc import bench_fc

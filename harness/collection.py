@@ -1,5 +1,5 @@
 """Recording flights for training (the paper's "Data Collection"): episodes of one controller from random floor
-starts towards random goals, one Episode file each (learner/episode.py). A collection resumes: episodes
+starts towards random goals, one Episode file each (learner/onboard/episode.py). A collection resumes: episodes
 already in the folder's index are kept and not flown again.
 
 The PID explorer chases its own random targets. A learnt controller is given its goals: one an episode, or
@@ -23,12 +23,11 @@ from harness.flight import fly, random_floor_start
 from harness.processes import in_processes
 from harness.randomisation import RandomisationConfig, draw, nominal_inertia
 from harness.scenarios import MARKER_HEIGHTS_M
-from learner.control import ControlLimits
-from learner.episode import Episode, read_index, save_episode
-from learner.loop import LoopConfig
-from learner.onboard import HOVER_HEIGHT_M
-from learner.recorder import episode_from_flight
-from learner.streams import STEP_S
+from learner.onboard.control import ControlLimits
+from learner.onboard.episode import Episode, read_index, save_episode
+from learner.onboard.loop import HOVER_HEIGHT_M, LoopConfig
+from learner.onboard.recorder import episode_from_flight
+from learner.timing import STEP_S
 
 
 @dataclass
@@ -46,7 +45,7 @@ GOAL_XY_M = 1.2  # a random goal lies within this of the cage's centre in x and 
 
 @dataclass(frozen=True)
 class GoalSchedule:
-    """Goals that change during a flight (learner.loop's Goal, a function of the seconds flown): the drone
+    """Goals that change during a flight (learner.onboard.loop's Goal, a function of the seconds flown): the drone
     then flies between goals from the air as well as lifting off to the first, and hovers at more of them. A
     goal is at one of the scenarios' hover heights, above a marker on the floor or on the box, and faces the
     scenarios' fixed goal yaw, 0. With yaw active, random goal yaws were another task: the Mocap yaw-active

@@ -24,9 +24,9 @@ from harness.randomisation import draw, load_randomisation, nominal_inertia
 from harness.recording import FlightRecording
 from harness.scenarios import Scenario, load_scenario
 from harness.sim import Start
-from learner.control import ControlLimits
-from learner.controller import TrimConfig
-from learner.loop import LoopConfig
+from learner.onboard.control import ControlLimits
+from learner.onboard.controller import TrimConfig
+from learner.onboard.loop import LoopConfig
 
 FAILSAFE_S = 1.5  # after the onboard loop gives up, long enough for Betaflight's failsafe to disarm
 
@@ -44,7 +44,7 @@ class Job:
     record_dir: str | None = None
     fault_case: int = -1  # index into the scenario's fault_cases; -1 flies without faults
     randomise: str | None = None  # a domain-randomisation TOML: the airframe is drawn per flight from the seed
-    trim: str = "auto"  # a learnt controller's goal trim source (learner.controller.TrimConfig)
+    trim: str = "auto"  # a learnt controller's goal trim source (learner.onboard.controller.TrimConfig)
     relative_position: str = "auto"  # and where its relative goal takes the position from (the same)
 
 

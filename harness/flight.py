@@ -1,6 +1,6 @@
 """One flight in lockstep: the world, the onboard loop on the world's emulated endpoints, and a controller.
 
-The onboard side is built exactly as on the drone (learner.devices with every endpoint "emulated", the
+The onboard side is built exactly as on the drone (learner.onboard.devices with every endpoint "emulated", the
 learner's own loop and drivers); only the clock and the endpoint objects come from the harness.
 """
 
@@ -17,11 +17,10 @@ from harness.faults import FaultSpec, Injector
 from harness.sim import Start
 from harness.tof.model import mode_range_m, reach_m
 from harness.world import LockstepClock, World, WorldConfig
-from learner.controller import TrimConfig
-from learner.devices import DeviceConfig, open_devices
-from learner.loop import FlightError, Goal, LoopConfig, OnboardLoop, StepRecord
-from learner.onboard import HOVER_HEIGHT_M, make_controller
-from learner.streams import StepWindow
+from learner.onboard.controller import TrimConfig, make_controller
+from learner.onboard.devices import DeviceConfig, open_devices
+from learner.onboard.loop import HOVER_HEIGHT_M, FlightError, Goal, LoopConfig, OnboardLoop, StepRecord
+from learner.onboard.streams import StepWindow
 
 
 @dataclass

@@ -21,13 +21,12 @@ from harness.cage import CageConfig
 from harness.evaluate import FlightResult
 from harness.scenarios import Scenario
 from harness.tof.model import Scene, TofModelConfig
-from learner.control import ControlLimits
-from learner.controller import TrimConfig
-from learner.devices import layout_path
-from learner.onboard import make_controller
-from learner.preprocess import Preprocessor
-from learner.streams import STREAMS, StreamBuffer, assemble, config_streams
-from learner.tof_layout import read_layout
+from learner.onboard.control import ControlLimits
+from learner.onboard.controller import TrimConfig, make_controller
+from learner.onboard.devices import layout_path
+from learner.onboard.preprocess import Preprocessor
+from learner.onboard.streams import STREAMS, StreamBuffer, assemble, config_streams
+from learner.onboard.tof_layout import read_layout
 
 matplotlib.use("Agg")  # files only, no screen
 

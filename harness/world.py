@@ -27,7 +27,7 @@ from harness.mocap.stream import MocapConfig, MocapStream, UdpSender
 from harness.sim import Sim, SimConfig, Start
 from harness.tof.model import TofModelConfig
 from harness.tof.ring import TofRing
-from learner.devices import EmulatedEndpoints
+from learner.onboard.devices import EmulatedEndpoints
 
 SENSOR_EVERY = 2  # sensors see the sim state every 1 ms: mocap frames are 8.3 ms apart, rangings 50 ms long
 

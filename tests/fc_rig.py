@@ -9,8 +9,8 @@ from harness.fc.config import FcConfig
 from harness.fc.transport import LinkPipe
 from harness.imu.icm20602 import Icm20602Config
 from harness.sim import Sim, SimConfig, Start
-from learner.msp import MspFrame, MspParser, MspVersion, encode
-from learner.msp.commands import MSP_SET_RAW_RC
+from learner.onboard.msp import MspFrame, MspParser, MspVersion, encode
+from learner.onboard.msp.commands import MSP_SET_RAW_RC
 
 FRAME_EVERY = 40  # one SET_RAW_RC every 20 ms: Betaflight 3.5 takes one MSP command per 10 ms serial task
 

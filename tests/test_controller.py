@@ -8,13 +8,16 @@ import numpy as np
 import pytest
 import torch
 
-from learner.controller import Controller, LearntController, TrimConfig, load_controller, save_controller
-from learner.data import ACT_DIM, GOAL_DIM, DataConfig, select_obs
-from learner.mbac import AgentConfig, Policy
-from learner.preprocess import Preprocessor, mocap_position
-from learner.streams import STEP_S, STREAMS, StreamBuffer, assemble
-from learner.synthetic import flight
-from learner.vld import TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal_dim
+from learner.model.agent import AgentConfig, Policy
+from learner.model.checkpoint import save_controller
+from learner.model.inputs import ACT_DIM, GOAL_DIM, DataConfig
+from learner.model.vld import TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal_dim
+from learner.onboard.controller import Controller, LearntController, TrimConfig, load_controller
+from learner.onboard.preprocess import Preprocessor, mocap_position
+from learner.onboard.streams import STREAMS, StreamBuffer, assemble
+from learner.timing import STEP_S
+from learner.training.synthetic import flight
+from learner.training.windows import select_obs
 
 VLD_CFG = VLDConfig(z_dim=5, s_dim=3, bases=3, hidden=(16,), init_window=3, h_dim=4)
 

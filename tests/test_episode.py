@@ -13,9 +13,10 @@ import time
 import numpy as np
 import pytest
 
-from learner.data import select_obs
-from learner.episode import STEP_S, Episode, EpisodeError, load_episode, load_folder, read_index, save_episode
-from learner.reward import reward
+from learner.model.reward import reward
+from learner.onboard.episode import Episode, EpisodeError, load_episode, load_folder, read_index, save_episode
+from learner.timing import STEP_S
+from learner.training.windows import select_obs
 
 
 def make_episode(name: str = "ep0000", steps: int = 50, seed: int = 0) -> Episode:
@@ -83,7 +84,7 @@ def test_kill_9_while_writing_leaves_earlier_episodes_and_index_intact(tmp_path)
     script = textwrap.dedent(f"""
         import sys; sys.path.insert(0, {str(os.getcwd())!r})
         from tests.test_episode import make_episode
-        from learner.episode import save_episode
+        from learner.onboard.episode import save_episode
         i = 100
         print("ready", flush=True)
         while True:

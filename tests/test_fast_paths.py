@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 from harness.fc.transport import LinkPipe
 from harness.mocap.stream import MocapConfig, MocapStream
 from harness.sim import Pose, Sim, Start
-from learner.control import CommandShaper, ControlLimits
-from learner.frames import cage_to_ned, quat_mul
-from learner.preprocess import quat_to_rotation, yaw_of, yaw_of_one
+from learner.onboard.control import CommandShaper, ControlLimits
+from learner.onboard.frames import cage_to_ned, quat_mul
+from learner.onboard.preprocess import quat_to_rotation, yaw_of, yaw_of_one
 
 
 def test_pose_is_state_in_part() -> None:

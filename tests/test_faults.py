@@ -25,11 +25,11 @@ from harness.i2c.gpio import EmulatedLines
 from harness.mocap.stream import MocapStream
 from harness.sim import Pose, Sim, Start
 from harness.tof.ring import TofRing
-from learner.drivers.mocap_receiver import MocapReceiver
-from learner.drivers.vl53l1x import TofRingDriver
-from learner.loop import LoopConfig
-from learner.msp import MspFrame, MspParser, encode
-from learner.msp.commands import MSP_API_VERSION
+from learner.onboard.drivers.mocap_receiver import MocapReceiver
+from learner.onboard.drivers.vl53l1x import TofRingDriver
+from learner.onboard.loop import LoopConfig
+from learner.onboard.msp import MspFrame, MspParser, encode
+from learner.onboard.msp.commands import MSP_API_VERSION
 
 
 def specs(*raw: dict):

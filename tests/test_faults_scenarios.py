@@ -86,7 +86,7 @@ def test_randomised_draws_stay_in_their_ranges_and_repeat_from_the_seed(tmp_path
 def test_randomised_collection_records_each_episodes_airframe(tmp_path):
     from harness.collection import collect
     from harness.randomisation import load_randomisation
-    from learner.episode import load_folder
+    from learner.onboard.episode import load_folder
 
     cfg = load_randomisation("airframes/randomisation.toml")
     collect(tmp_path, "mocapvel", 0.2, episode_seconds=6.0, randomisation=cfg)

@@ -8,8 +8,8 @@ import pytest
 from fc_rig import Rig
 
 from harness.fc.boxes import ACTIVE_BOXES, ARMING_DISABLED_MSP
-from learner.msp import MspFrame, MspVersion, encode
-from learner.msp import commands as c
+from learner.onboard.msp import MspFrame, MspVersion, encode
+from learner.onboard.msp import commands as c
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,8 @@ import serial
 from harness.fc.board import Board
 from harness.fc.transport import PtyPort, TcpPort
 from harness.sim import Sim, SimConfig, Start
-from learner.msp import MspFrame, MspParser, encode
-from learner.msp import commands as c
+from learner.onboard.msp import MspFrame, MspParser, encode
+from learner.onboard.msp import commands as c
 
 
 def run_board(port) -> tuple[Board, threading.Event, threading.Thread]:

@@ -12,7 +12,7 @@ from smbus2 import i2c_msg
 
 from harness.i2c import EmulatedLines, I2CBus, I2CBusConfig
 from harness.tof import VL53L1X
-from learner.gpio import OutputLines
+from learner.onboard.gpio import OutputLines
 
 
 class Recorder:

@@ -16,13 +16,13 @@ import pytest
 from harness.flight import fly
 from harness.sim import Start
 from harness.world import LockstepClock, World, WorldConfig
-from learner.control import CommandShaper, ControlLimits
-from learner.devices import DeviceConfig, EmulatedEndpoints, layout_path, load_device_config, open_devices
-from learner.drivers.msp_client import MspClient
-from learner.episode import load_folder, read_index
-from learner.loop import FlightError, LoopConfig, OnboardLoop
-from learner.msp import commands as msp
-from learner.pid import PidController
+from learner.onboard.control import CommandShaper, ControlLimits
+from learner.onboard.devices import DeviceConfig, EmulatedEndpoints, layout_path, load_device_config, open_devices
+from learner.onboard.drivers.msp_client import MspClient
+from learner.onboard.episode import load_folder, read_index
+from learner.onboard.loop import FlightError, LoopConfig, OnboardLoop
+from learner.onboard.msp import commands as msp
+from learner.onboard.pid import PidController
 
 GOAL = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0])  # hover 1 m over the centre
 TARGET = GOAL[:3]
@@ -235,8 +235,9 @@ def test_exploration_flights_reach_fast_speeds_and_answer_their_commands_one_int
     """The exploration must show the model the speeds a learnt policy reaches (and braking from them), without
     touching a wall; and the recorded actions drive the data with the delay the training config assumes."""
     from harness.collection import collect
-    from learner.data import DataConfig, estimate_action_delay
-    from learner.pid import ExplorationConfig
+    from learner.model.inputs import DataConfig
+    from learner.onboard.pid import ExplorationConfig
+    from learner.training.windows import estimate_action_delay
 
     collect(tmp_path, "mocapvel", 1.0, episode_seconds=30.0, seed=3)
     episodes = load_folder(tmp_path)

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from learner.data import ACT_DIM, DataConfig, estimate_action_delay
-from learner.mbac import AgentConfig, Policy, Value, actor_gradients, agent_losses, discounted, imagine, polyak
-from learner.synthetic import flights
-from learner.vld import VLD, VLDConfig
+from learner.model.agent import AgentConfig, Policy, Value
+from learner.model.inputs import ACT_DIM, DataConfig
+from learner.model.vld import VLD, VLDConfig
+from learner.training.imagination import actor_gradients, agent_losses, discounted, imagine, polyak
+from learner.training.synthetic import flights
+from learner.training.windows import estimate_action_delay
 
 VLD_CFG = VLDConfig(z_dim=5, s_dim=3, bases=3, hidden=(16,), h_dim=4)
 AGENT_CFG = AgentConfig(hidden=(16,), horizon=4, batch=6)

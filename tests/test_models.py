@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from harness.evaluate import Job, job_seed, run_job
-from learner.controller import load_controller
-from learner.streams import config_streams
+from learner.onboard.controller import load_controller
+from learner.onboard.streams import config_streams
 
 MODELS = sorted((Path(__file__).resolve().parents[1] / "models").glob("*.pt"))
 

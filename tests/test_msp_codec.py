@@ -5,7 +5,7 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from learner.msp import MSP_PORT_INBUF_SIZE, MspFrame, MspParser, MspVersion, crc8_dvb_s2, encode
+from learner.onboard.msp import MSP_PORT_INBUF_SIZE, MspFrame, MspParser, MspVersion, crc8_dvb_s2, encode
 
 
 def client_parser() -> MspParser:

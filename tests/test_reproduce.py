@@ -16,10 +16,11 @@ from hypothesis import strategies as st
 
 from harness.collection import GOAL_XY_M, GoalSchedule, collect
 from harness.commands.reproduce import best_round, publish
-from learner.episode import STEP_S, load_folder, save_episode
-from learner.onboard import HOVER_HEIGHT_M
-from learner.synthetic import flight
-from learner.train import load_config
+from learner.onboard.episode import load_folder, save_episode
+from learner.onboard.loop import HOVER_HEIGHT_M
+from learner.timing import STEP_S
+from learner.training.synthetic import flight
+from learner.training.train import load_config
 
 ONE_PAIR = """
 time_limit_s = 6.0

@@ -9,9 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from learner.data import obs_columns
-from learner.figures import column_index
-from learner.preprocess import (
+from learner.model.inputs import obs_columns
+from learner.onboard.preprocess import (
     BackwardDifference,
     LidarFilter,
     Preprocessor,
@@ -22,8 +21,9 @@ from learner.preprocess import (
     to_heading_frame,
     yaw_of,
 )
-from learner.streams import CONFIGS, STREAMS, StreamBuffer, assemble
-from learner.train import load_config
+from learner.onboard.streams import CONFIGS, STREAMS, StreamBuffer, assemble
+from learner.training.figures import column_index
+from learner.training.train import load_config
 
 
 def quat_yaw(yaw: float) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""The onboard VL53L1X ring driver (learner/drivers/vl53l1x.py) against the emulated ring: bring-up and
+"""The onboard VL53L1X ring driver (learner/onboard/drivers/vl53l1x.py) against the emulated ring: bring-up and
 addresses, ranges against the cage geometry, the bus time of a full read, faults and invalid statuses."""
 
 from __future__ import annotations
@@ -13,13 +13,7 @@ from smbus2 import i2c_msg
 from harness.cage import CageConfig, euler_to_quat
 from harness.i2c import EmulatedLines, I2CBus, I2CBusConfig
 from harness.tof import TofRing
-from learner.drivers.vl53l1x import (
-    DEFAULT_ADDRESS,
-    NO_READING,
-    TofBootError,
-    TofReadout,
-    TofRingDriver,
-)
+from learner.onboard.drivers.vl53l1x import DEFAULT_ADDRESS, NO_READING, TofBootError, TofReadout, TofRingDriver
 
 PERIOD_S = 0.072
 # A full poll, per part: data ready (write 2, read 1), result (write 2, read 15), clear (write 3), each

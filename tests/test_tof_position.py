@@ -1,4 +1,4 @@
-"""The ToF position fix (learner.tof_position), against the harness's own optics and in a closed-loop flight,
+"""The ToF position fix (learner.onboard.tof_position), against the harness's own optics and in a closed-loop flight,
 and the LiDAR configurations' goal trim that uses it."""
 
 from __future__ import annotations
@@ -23,15 +23,16 @@ from harness.tof.ring import TofRing, quat_to_matrix
 from harness.tof.vl53l1x import RangingSetup
 from harness.world import WorldConfig
 from learner.config import from_toml
-from learner.controller import LearntController, TrimConfig
-from learner.data import ACT_DIM, GOAL_DIM
-from learner.loop import LoopConfig
-from learner.mbac import AgentConfig, Policy
-from learner.preprocess import Preprocessor
-from learner.streams import STEP_S, STREAMS, StreamBuffer, assemble
-from learner.tof_position import RoomConfig, TofLocator, body_to_room, observed
-from learner.train import load_config
-from learner.vld import Filter
+from learner.model.agent import AgentConfig, Policy
+from learner.model.inputs import ACT_DIM, GOAL_DIM
+from learner.model.vld import Filter
+from learner.onboard.controller import LearntController, TrimConfig
+from learner.onboard.loop import LoopConfig
+from learner.onboard.preprocess import Preprocessor
+from learner.onboard.streams import STREAMS, StreamBuffer, assemble
+from learner.onboard.tof_position import RoomConfig, TofLocator, body_to_room, observed
+from learner.timing import STEP_S
+from learner.training.train import load_config
 
 LAYOUT = load_layout()
 LONG_50MS = RangingSetup("long", 0.05, sigma_thresh_mm=90.0, min_signal_mcps=1.0)  # as tests/test_tof_model.py
@@ -197,7 +198,7 @@ def test_the_lidar_goal_trim_integrates_the_offset_the_ranges_measure_and_holds_
 
 
 def test_the_lidar_goal_trim_integrates_through_a_slow_drift_that_the_mocap_gate_holds_for():
-    """The LiDAR policies wander about the goal at 0.1 to 0.2 m/s (learner.controller.STILL_MPS): drifting
+    """The LiDAR policies wander about the goal at 0.1 to 0.2 m/s (learner.onboard.controller.STILL_MPS): drifting
     through it at 0.15 m/s in x, the ToF trim integrates (its gate is 0.2 m/s), and with the Mocap rows' 0.1
     m/s it holds at zero."""
     live, slices = lidar_hover(GOAL[:3] + np.array([-0.12, 0.05, 0.0]), 20, velocity=(0.15, 0.0, 0.0))

@@ -11,21 +11,9 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from learner.reward import reward
-from learner.vld import (
-    VLD,
-    Filter,
-    LossWeights,
-    VLDConfig,
-    beta_weights,
-    fuse,
-    gaussian_nll,
-    kl_normal,
-    model_loss,
-    readout_reward,
-    relative_goal,
-    truth_features,
-)
+from learner.model.reward import reward
+from learner.model.vld import VLD, Filter, VLDConfig, fuse, readout_reward, relative_goal, truth_features
+from learner.training.losses import LossWeights, beta_weights, gaussian_nll, kl_normal, model_loss
 
 
 @pytest.fixture(autouse=True)

@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 import torch
 
-import learner.train as train_mod
-from learner.controller import load_controller
-from learner.data import DataConfig, Windows, goal_yaw, split_episodes
-from learner.episode import EpisodeError, save_episode
-from learner.reward import reward
-from learner.synthetic import flight, flights
-from learner.train import TrainingDiverged, load_config, train
+import learner.training.train as train_mod
+from learner.model.inputs import DataConfig, goal_yaw
+from learner.model.reward import reward
+from learner.onboard.controller import load_controller
+from learner.onboard.episode import EpisodeError, save_episode
+from learner.training.synthetic import flight, flights
+from learner.training.train import TrainingDiverged, load_config, train
+from learner.training.windows import Windows, split_episodes
 
 
 @pytest.fixture(autouse=True)

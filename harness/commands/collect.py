@@ -9,7 +9,8 @@ from pathlib import Path
 
 from harness.collection import collect
 from harness.randomisation import load_randomisation
-from learner.streams import CONFIGS, STEP_S
+from learner.onboard.streams import CONFIGS
+from learner.timing import STEP_S
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

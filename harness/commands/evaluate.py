@@ -16,10 +16,9 @@ from harness.randomisation import load_randomisation
 from harness.report import write_report
 from harness.scenarios import load_scenario
 from harness.tof.layout import load_layout
-from learner.control import ControlLimits
-from learner.controller import RELATIVE_POSITIONS, TRIM_SOURCES, TrimConfig
-from learner.onboard import make_controller
-from learner.streams import CONFIGS
+from learner.onboard.control import ControlLimits
+from learner.onboard.controller import RELATIVE_POSITIONS, TRIM_SOURCES, TrimConfig, make_controller
+from learner.onboard.streams import CONFIGS
 
 
 def add_flight_options(p: argparse.ArgumentParser) -> None:

@@ -24,11 +24,10 @@ from harness.fc.transport import PtyPort
 from harness.flight import fly
 from harness.sim import Start
 from harness.world import World, WorldConfig
-from learner.control import ControlLimits
-from learner.controller import TRIM_SOURCES, TrimConfig
-from learner.loop import LoopConfig
-from learner.onboard import HOVER_HEIGHT_M
-from learner.streams import CONFIGS
+from learner.onboard.control import ControlLimits
+from learner.onboard.controller import TRIM_SOURCES, TrimConfig
+from learner.onboard.loop import HOVER_HEIGHT_M, LoopConfig
+from learner.onboard.streams import CONFIGS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

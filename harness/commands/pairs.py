@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 
 from harness.scenarios import load_scenario, random_pairs
-from learner.episode import atomic_write
+from learner.paths import atomic_write
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -35,11 +35,13 @@ from harness.collection import collect
 from harness.evaluate import plan, run_all
 from harness.report import write_report
 from harness.scenarios import Scenario, load_scenario, random_pairs
-from learner.controller import atomic_torch_save
-from learner.episode import STEP_S, atomic_write, read_index
-from learner.recorder import code_version
-from learner.streams import CONFIGS
-from learner.train import PRESETS, load_config, train
+from learner.model.checkpoint import atomic_torch_save
+from learner.onboard.episode import read_index
+from learner.onboard.recorder import code_version
+from learner.onboard.streams import CONFIGS
+from learner.paths import atomic_write
+from learner.timing import STEP_S
+from learner.training.train import PRESETS, load_config, train
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -1,11 +1,11 @@
-"""`flyhil train`: fit the latent dynamics model and the actor-critic to recorded flights (learner.train)."""
+"""`flyhil train`: fit the latent dynamics model and the actor-critic to recorded flights (learner.training.train)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from learner.train import PRESETS, TrainingDiverged, load_config, train
+from learner.training.train import PRESETS, TrainingDiverged, load_config, train
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

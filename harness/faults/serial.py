@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 from harness.faults.base import FlightClock, seeded
 from harness.faults.spec import FaultSpec
-from learner.drivers.msp_client import SerialLink
+from learner.onboard.drivers.msp_client import SerialLink
 
 KINDS = {"serial_loss", "serial_corrupt", "serial_silent"}
 

@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING
 
 from harness.fc import boxes as bx
 from harness.fc.config import ModeRange
-from learner.msp import MspFrame, MspParser, encode
-from learner.msp import commands as cmd
+from learner.onboard.msp import MspFrame, MspParser, encode
+from learner.onboard.msp import commands as cmd
 
 if TYPE_CHECKING:
     from harness.fc.betaflight import FlightController

@@ -1,4 +1,4 @@
-"""Emulated GPIO output lines (the XSHUT pins), satisfying learner.gpio.OutputLines.
+"""Emulated GPIO output lines (the XSHUT pins), satisfying learner.onboard.gpio.OutputLines.
 
 A line change reaches its listeners (the devices wired to it) stamped with the bus clock, so a sensor
 boots on the same clock that times its I2C traffic.

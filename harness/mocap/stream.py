@@ -33,7 +33,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from harness.sim import Pose, SimState
-from learner.frames import cage_to_ned, quat_mul
+from learner.onboard.frames import cage_to_ned, quat_mul
 
 Quaternion = tuple[float, float, float, float]
 Vector = tuple[float, float, float]

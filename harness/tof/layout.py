@@ -1,12 +1,12 @@
 """The sensors' mount poses on the frame, by airframe name: airframes/<name>.toml (see flyhil_quad_tof.toml).
 
-The dataclasses and the reader live in learner/tof_layout.py, as the onboard code needs them too.
+The dataclasses and the reader live in learner/onboard/tof_layout.py, as the onboard code needs them too.
 """
 
 from __future__ import annotations
 
 from harness.paths import data_dir
-from learner.tof_layout import TofLayout, TofMount, read_layout
+from learner.onboard.tof_layout import TofLayout, TofMount, read_layout
 
 __all__ = ["TofLayout", "TofMount", "load_layout"]
 

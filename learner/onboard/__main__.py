@@ -11,7 +11,6 @@ this program in a separate process, with a device config that points at its pty 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from dataclasses import replace
@@ -19,36 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from learner.clock import WallClock
 from learner.config import from_toml
-from learner.control import ControlLimits
-from learner.controller import TRIM_SOURCES, TrimConfig
-from learner.devices import load_device_config, open_devices
-from learner.loop import FlightError, LoopConfig, OnboardLoop
-from learner.pid import ExplorationConfig, PidController
-from learner.streams import CONFIGS
-from learner.tof_layout import TofLayout
-
-HOVER_HEIGHT_M = 1.0  # the goal is this far above the marker (the scenarios' hover_height_m)
-
-
-def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int, trim: TrimConfig | None = None,
-                    tof_layout: TofLayout | None = None):  # fmt: skip
-    """The controller for the loop's slot (learner.controller.Controller), from its spec:
-    'pid' (fly to the goal), 'explore' (the PID chasing random targets), 'package.module:Class' (any class
-    with the Controller methods, built without arguments) or the path of a learnt controller's checkpoint.
-    The PID reads the loop's stream `buffers`; every other controller sees only what the loop hands it.
-    `trim`: a learnt controller's goal trim (learner.controller.TrimConfig; by default its defaults), which for
-    the LiDAR configurations measures the position from the ToF ranges where `tof_layout` gives the mounts."""
-    if spec in ("pid", "explore"):
-        exploration = ExplorationConfig() if spec == "explore" else None
-        return PidController(buffers, limits=limits, explore=exploration, seed=seed)
-    if ":" in spec and not Path(spec).exists():
-        module, _, name = spec.partition(":")
-        return getattr(importlib.import_module(module), name)()
-    from learner.controller import load_controller
-
-    return load_controller(spec, seed=seed, trim=trim, tof_layout=tof_layout)
+from learner.onboard.clock import WallClock
+from learner.onboard.control import ControlLimits
+from learner.onboard.controller import TRIM_SOURCES, TrimConfig, make_controller
+from learner.onboard.devices import load_device_config, open_devices
+from learner.onboard.loop import HOVER_HEIGHT_M, FlightError, LoopConfig, OnboardLoop
+from learner.onboard.streams import CONFIGS
 
 
 def main(argv: list[str] | None = None) -> int:

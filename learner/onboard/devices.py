@@ -16,11 +16,11 @@ from pathlib import Path
 from typing import Any
 
 from learner.config import from_toml
-from learner.drivers.mocap_receiver import MocapReceiver
-from learner.drivers.msp_client import PySerialLink, SerialLink
+from learner.onboard.drivers.mocap_receiver import MocapReceiver
+from learner.onboard.drivers.msp_client import PySerialLink, SerialLink
 from learner.paths import data_dir
 
-CONFIG_DIR = Path(__file__).parent / "configs"
+CONFIG_DIR = Path(__file__).parent.parent / "configs"
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ class EmulatedEndpoints:
 
     serial: SerialLink | None = None
     i2c: Any = None  # smbus2.SMBus-compatible
-    xshut: Any = None  # learner.gpio.OutputLines
+    xshut: Any = None  # learner.onboard.gpio.OutputLines
     mocap_port: int | None = None  # UDP port on 127.0.0.1 the harness sends MAVLink to
     sleep: Any = None  # the bus's own wait, for drivers that must pause
 

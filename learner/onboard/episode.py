@@ -10,7 +10,7 @@ job (which reads it). An episode holds, per 72 ms model step t:
                     channels (roll, pitch, yaw, throttle): so obs[t+1] is the first observation they affect
   goal[t]           the goal marker pose in the cage frame, (x, y, z, qw, qx, qy, qz), unprocessed
   position[t], velocity[t], yaw[t]   motion-capture truth at t (cage frame), for rewards and relabelling
-  reward[t]         the paper's reward at t (learner.reward.reward)
+  reward[t]         the paper's reward at t (learner.model.reward.reward)
 
 plus every raw stream with its own timestamps (raw[name] is an (N, 1 + dims) array: time, values), the
 drone configuration, the seed, the code version and any other metadata. Writes go to a temporary file in
@@ -21,17 +21,16 @@ and never leaves a half-written file or index behind.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-SUB_ACTIONS = 8  # 9 ms sub-actions per 72 ms model step
-CHANNELS = ("roll", "pitch", "yaw", "throttle")
-STEP_S = 0.072
+from learner.model.inputs import CHANNELS
+from learner.paths import atomic_write
+from learner.timing import STEP_S, SUB_ACTIONS
+
 INDEX = "index.json"
 FORMAT_VERSION = 1
 
@@ -94,20 +93,6 @@ class Episode:
         if np.any(np.abs(self.actions) > 1.0 + 1e-6):
             raise EpisodeError(f"{self.name}: actions outside the normalised range [-1, 1]")
 
-
-def atomic_write(path: Path, write) -> None:
-    """`write(fh)` into a temporary file beside `path`, synced, then renamed over it: a crash or kill -9
-    leaves the old file or the new one, never half of either."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_episode(ep: Episode, folder: str | Path) -> Path:

@@ -8,7 +8,7 @@ ToF ring, assembles and preprocesses obs[t] and asks the controller for actions[
 Alignment (one interval of action delay): at boundary t, actions[t] (chosen at t-1) is being flown; the
 controller sees obs[t] and the two committed actions (actions[t-1], actions[t]) and returns actions[t+1], which
 is flown in (t+1, t+2]. `fly_after` = 1 interval is the only value the loop implements; the recorder
-writes actions[t] beside obs[t] (learner/episode.py), so the model's alignment is a training setting.
+writes actions[t] beside obs[t] (learner/onboard/episode.py), so the model's alignment is a training setting.
 
 Link budget at 115200 baud (11.5 bytes per ms, 103 bytes per 9 ms tick each way): to the FC, SET_RAW_RC with
 8 channels (22 B) + ATTITUDE (6 B) + RAW_IMU (6 B) + ANALOG (6 B) = 40 B; from it, the RC ack (6 B) + attitude
@@ -28,25 +28,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from learner.clock import Clock
-from learner.control import CommandShaper, ControlLimits
-from learner.controller import Controller, TrimConfig
-from learner.devices import Devices
-from learner.drivers.msp_client import (
+from learner.onboard.clock import Clock
+from learner.onboard.control import CommandShaper, ControlLimits
+from learner.onboard.controller import Controller, TrimConfig
+from learner.onboard.devices import Devices
+from learner.onboard.drivers.msp_client import (
     MspClient,
     decode_analog_volts,
     decode_attitude,
     decode_raw_imu,
     decode_status_ex,
 )
-from learner.episode import SUB_ACTIONS
-from learner.msp import commands as msp
-from learner.preprocess import BackwardDifference, Preprocessor, yaw_of_one
-from learner.streams import STREAMS, SUB_STEP_S, StepWindow, StreamBuffer, assemble, config_streams
-from learner.tof_layout import read_layout
+from learner.onboard.msp import commands as msp
+from learner.onboard.preprocess import BackwardDifference, Preprocessor, yaw_of_one
+from learner.onboard.streams import STREAMS, StepWindow, StreamBuffer, assemble, config_streams
+from learner.onboard.tof_layout import read_layout
+from learner.timing import SUB_ACTIONS, SUB_STEP_S
 
 AUX_LOW, AUX_HIGH = 1000, 1900
 THROTTLE_OFF_US = 1000
+HOVER_HEIGHT_M = 1.0  # the goal is this far above the marker (the scenarios' hover_height_m)
 BATTERY_EVERY = 44  # ticks: about 400 ms, the paper's battery stream
 Goal = np.ndarray | Callable[[float], np.ndarray]  # the pose to hover at, or that pose by the seconds flown
 
@@ -113,7 +114,7 @@ class OnboardLoop:
         self._velocity = BackwardDifference(lag=config.velocity_lag)
         self.tof = None
         if config.uses_tof:
-            from learner.drivers.vl53l1x import TofRingDriver
+            from learner.onboard.drivers.vl53l1x import TofRingDriver
 
             if devices.i2c is None or layout is None:
                 raise FlightError(f"configuration {config.config!r} needs the ToF ring, but no I2C bus was opened")
@@ -284,7 +285,7 @@ class OnboardLoop:
         self, seconds: float, goal: Goal, on_step: Callable | None = None, land: bool = True
     ) -> tuple[str, list[StepRecord]]:
         """Boot, arm, fly the controller for `seconds`, then land where it is under PID and disarm."""
-        from learner.pid import PidController  # the landing is the PID's job whatever flew before
+        from learner.onboard.pid import PidController
 
         identity = self.boot()
         self.arm()

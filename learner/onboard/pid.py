@@ -3,7 +3,7 @@ controller that flies to random targets, each target component redrawn after its
 
 Only the outer loops live here: position -> velocity -> tilt and throttle, and yaw -> yaw rate. The
 attitude loop is Betaflight's angle mode on the flight controller. The output is the same as any
-controller's: the next interval's 8 sub-actions, normalised to [-1, 1] (learner/control.py says what they mean).
+controller's: the next interval's 8 sub-actions, normalised to [-1, 1] (learner/onboard/control.py says what they mean).
 It needs position, velocity and yaw, which in the cage come from the motion capture in every drone
 configuration: the paper collected its first data this way for all of them.
 """
@@ -15,8 +15,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from learner.control import ANGLE_LIMIT_DEG, ControlLimits
-from learner.preprocess import yaw_of
+from learner.onboard.control import ANGLE_LIMIT_DEG, ControlLimits
+from learner.onboard.preprocess import yaw_of
 
 G = 9.80665
 
@@ -139,7 +139,7 @@ class RandomTargets:
 
 
 class PidController:
-    """The controller-slot face of the cascaded PID (learner.controller.Controller).
+    """The controller-slot face of the cascaded PID (learner.onboard.controller.Controller).
 
     It reads position, velocity and yaw from the loop's mocap stream buffers rather than from obs[t], so it
     flies in every drone configuration, as the paper's data collection did. With `explore` it chases

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learner.streams import STEP_S, StepWindow, config_streams
+from learner.onboard.streams import StepWindow, config_streams
+from learner.timing import STEP_S
 
 # Known limits, (low, high) per component. Roll and pitch in degrees as MSP_ATTITUDE gives them, yaw
 # wrapped to (-180, 180]; acceleration in g (MSP_RAW_IMU at 512 LSB/g); a 4S pack from 3.2 to 4.2 V per cell;

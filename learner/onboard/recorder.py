@@ -1,7 +1,7 @@
 """The flight recorder: an episode of the onboard loop's step records and raw streams, as one Episode file.
 
-The reward is the paper's, from the mocap truth the loop saw at each step (learner/reward.py). The episode is
-written in one atomic step when it ends (learner/episode.py), so a kill -9 mid-flight loses that episode
+The reward is the paper's, from the mocap truth the loop saw at each step (learner/model/reward.py). The episode is
+written in one atomic step when it ends (learner/onboard/episode.py), so a kill -9 mid-flight loses that episode
 only, never one written before it.
 """
 
@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from learner.episode import Episode
-from learner.loop import OnboardLoop, StepRecord
-from learner.preprocess import yaw_of
-from learner.reward import reward
+from learner.model.reward import reward
+from learner.onboard.episode import Episode
+from learner.onboard.loop import OnboardLoop, StepRecord
+from learner.onboard.preprocess import yaw_of
 
 
 def code_version() -> str:

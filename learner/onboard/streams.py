@@ -13,8 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-STEP_S = 0.072
-SUB_STEP_S = 0.009
+from learner.timing import STEP_S
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
 """Where the drone is in a box-shaped room, from its ToF ranges, its attitude and its yaw: the LiDAR rows'
-measured position, for what onboard needs a position itself (the goal trim; see learner.controller).
+measured position, for what onboard needs a position itself (the goal trim; see learner.onboard.controller).
 
 A VL53L1X reports the nearest surface inside its cone (27 degrees). Facing a plane at distance h along the
 plane's normal, with its boresight theta from that normal, the nearest point in the cone lies
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learner.preprocess import LIMITS, denormalise
-from learner.tof_layout import TofLayout
+from learner.onboard.preprocess import LIMITS, denormalise
+from learner.onboard.tof_layout import TofLayout
 
 
 @dataclass(frozen=True)
@@ -150,7 +150,7 @@ class TofLocator:
 
 
 def observed(obs_step: np.ndarray, obs_slices: dict[str, tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
-    """What the locator needs, read back from a LiDAR configuration's observation (learner.preprocess): the
+    """What the locator needs, read back from a LiDAR configuration's observation (learner.onboard.preprocess): the
     step's filtered ranges (metres, 24) and the body's rotation at the newest attitude and compass samples."""
     column = {name: obs_step[slice(*obs_slices[name])] for name in ("lidar", "imu_attitude", "compass")}
     ranges = denormalise(column["lidar"], *LIMITS["lidar_range_m"])

@@ -13,9 +13,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from learner.data import obs_columns
-from learner.episode import STEP_S
-from learner.vld import VLD
+from learner.model.inputs import obs_columns
+from learner.model.vld import VLD
+from learner.timing import STEP_S
 
 ONE_SECOND = round(1.0 / STEP_S)  # 14 steps of 72 ms
 

@@ -3,15 +3,16 @@
 A point mass in the cage: roll and pitch commands accelerate it along y and x, throttle along z, with drag;
 the exploration policy is a slowly varying random command, like the paper's exploration. Observations are
 the mocapvel streams (pose, velocity, IMU attitude and acceleration, battery) normalised to [-1, 1], under the
-recorder's stream names (learner.streams) but without its 6D rotation and 9 ms sub-samples.
+recorder's stream names (learner.onboard.streams) but without its 6D rotation and 9 ms sub-samples.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from learner.episode import STEP_S, SUB_ACTIONS, Episode
-from learner.reward import reward
+from learner.model.reward import reward
+from learner.onboard.episode import Episode
+from learner.timing import STEP_S, SUB_ACTIONS
 
 POSITION_SCALE = 2.0  # m -> normalised
 VELOCITY_SCALE = 2.0  # m/s -> normalised

@@ -32,31 +32,17 @@ import torch
 from tqdm import tqdm
 
 from learner.config import from_dict
-from learner.controller import atomic_torch_save, save_controller
-from learner.data import (
-    ACT_DIM,
-    GOAL_DIM,
-    DataConfig,
-    Windows,
-    estimate_action_delay,
-    goal_features,
-    goal_yaw,
-    split_episodes,
-)
-from learner.episode import CHANNELS, SUB_ACTIONS, load_folder
-from learner.figures import column_index, plot_predictions
-from learner.mbac import AgentConfig, Policy, Value, actor_gradients, agent_losses, polyak
-from learner.reward import reward
-from learner.vld import (
-    VLD,
-    LossWeights,
-    VLDConfig,
-    gaussian_nll,
-    model_loss,
-    prediction_errors,
-    readout_loss,
-    relative_goal_dim,
-)
+from learner.model.agent import AgentConfig, Policy, Value
+from learner.model.checkpoint import atomic_torch_save, save_controller
+from learner.model.inputs import ACT_DIM, CHANNELS, GOAL_DIM, DataConfig, goal_features, goal_yaw
+from learner.model.reward import reward
+from learner.model.vld import VLD, VLDConfig, relative_goal_dim
+from learner.onboard.episode import load_folder
+from learner.timing import SUB_ACTIONS
+from learner.training.figures import column_index, plot_predictions
+from learner.training.imagination import actor_gradients, agent_losses, polyak
+from learner.training.losses import LossWeights, gaussian_nll, model_loss, prediction_errors, readout_loss
+from learner.training.windows import Windows, estimate_action_delay, split_episodes
 
 
 @dataclass
@@ -95,7 +81,7 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-# The paper's drone configurations, with the recorder's obs column names (learner.preprocess). The goal
+# The paper's drone configurations, with the recorder's obs column names (learner.onboard.preprocess). The goal
 # stream never enters the model: it conditions the reward, value and policy, and is relabelled in training.
 IMU = ["imu_attitude", "imu_acc", "battery"]
 # The dataclass defaults are the paper's (its appendix tables); the drone presets fit one training into about
@@ -105,7 +91,7 @@ IMU = ["imu_attitude", "imu_acc", "battery"]
 # pipeline's round 0, which is the same to the bit at either) the imagined return stood at -5.28 after 3000
 # and -5.62 after 6000, and the pipeline at 3000 flew its row as well (README) within the hour. The horizon is
 # longer than the paper's 3 to 10 steps: over 0.7 s a policy never saw that a fast climb overshoots.
-# Where the harness's learner departs from the paper's (learner.vld): the reward is the paper's formula of a
+# Where the harness's learner departs from the paper's (learner.model.vld): the reward is the paper's formula of a
 # learnt readout of the truth, the policy and value see the goal relative to that readout, and half the
 # controller's imagined goals lie near the drone. The paper's learner (the MocapVel row at 6eb722f: 5/9,
 # 16.5 cm) stopped 40 cm short of goals near the walls. Retrained with the readout reward alone, its policy

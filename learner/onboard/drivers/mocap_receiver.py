@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from learner.frames import ned_to_cage
+from learner.onboard.frames import ned_to_cage
 
 Quaternion = tuple[float, float, float, float]
 

@@ -2,7 +2,7 @@
 
 Requests go out without waiting; replies are parsed as their bytes arrive and handed back by command id, so
 one 9 ms tick can send the RC command and the telemetry requests together and read the answers on the
-next tick, which is what the 115200-baud link allows (see docs in learner/loop.py for the byte budget).
+next tick, which is what the 115200-baud link allows (see docs in learner/onboard/loop.py for the byte budget).
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import struct
 from dataclasses import dataclass
 from typing import Protocol
 
-from learner.msp import MspFrame, MspParser, encode
-from learner.msp import commands as msp
+from learner.onboard.msp import MspFrame, MspParser, encode
+from learner.onboard.msp import commands as msp
 
 
 class SerialLink(Protocol):

@@ -51,8 +51,8 @@ from typing import Protocol
 import numpy as np
 from smbus2 import i2c_msg
 
-from learner.gpio import OutputLines
-from learner.tof_layout import TofLayout
+from learner.onboard.gpio import OutputLines
+from learner.onboard.tof_layout import TofLayout
 
 # Register indexes, as ST's vl53l1_register_map.h names them.
 I2C_SLAVE__DEVICE_ADDRESS = 0x0001

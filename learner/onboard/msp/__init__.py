@@ -3,7 +3,7 @@
 Shared by the emulated flight controller (harness/fc) and the onboard client; imports nothing from harness.
 """
 
-from learner.msp.codec import (
+from learner.onboard.msp.codec import (
     JUMBO_FRAME_SIZE_LIMIT,
     MSP_PORT_INBUF_SIZE,
     MSP_V2_FRAME_ID,

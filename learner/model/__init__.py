@@ -1,0 +1,1 @@
+"""The networks and their checkpoint format: what both the drone and the training need."""

@@ -1,0 +1,281 @@
+"""The controller slot of the onboard 72 ms loop, and the learnt controller that fills it.
+
+Timing at a step boundary t (the paper's control-loop timing figure, in the recorder's indexing): the loop has
+just assembled obs[t] from the window (t-1, t]; actions[t-1] has been flown, actions[t] is being flown now and
+was chosen one interval ago. Both are "committed". The controller returns actions[t+1], which the loop flies
+in (t+1, t+2]. Which of the committed actions the model treats as driving z_t -> z_{t+1} is the training
+config's `action_delay` (see learner.data), stored in the checkpoint.
+
+The learnt controller loads only what the drone needs (the paper's appendix "Onboard Computational Cost"):
+the filter (q_meas, the z and s transitions, the initial-state encoder) and the policy; no decoder, reward or
+value network. Its first state comes from the encoder over the first `init_window` steps, followed by
+filter steps over that window; until the window is full it returns zeros (level attitude, throttle 0, which
+Betaflight's angle mode roughly holds in a hover). It runs on the CPU with state means, and with the policy's
+mean action unless `sample` is set (then seeded, so a run is reproducible).
+
+The goal trim (TrimConfig) is integral action around the policy, and not the paper's: the policy is a
+static map from state and goal to action, so the few centimetres by which its model is wrong show as a steady
+offset at the goal, which it has no state to integrate away. Near the goal, while the drone hovers nearly still,
+the trim integrates the offset between a position and the goal, and moves the goal the policy is given against
+it. The position is measured where the configuration can: the mocap position, or for the LiDAR rows the one
+that the ToF ranges fix in the room's walls (learner.tof_position); else the filter's readout. It holds while
+the position is missing or frozen. `source = "off"` flies the policy alone, as the paper did.
+
+The relative goal (a model with vld `relative_goal`): the policy sees the goal minus the drone's position,
+and its velocity, in its heading frame. Imagination trained it on the readout's position, which is there the
+truth; in flight the readout is an estimate, and in the Mocap configurations, which observe no velocity, it
+read the position 15 to 42 cm off at the corner goals, and the drone held the read-out position at the goal.
+Where the configuration measures the position, the relative goal takes it from the mocap
+(`relative_position`), and the velocity and heading still from the readout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from learner.model.agent import Policy
+from learner.model.checkpoint import load_parts
+from learner.model.inputs import ACT_DIM, CHANNELS, DataConfig, goal_features, obs_columns
+from learner.model.vld import Filter, relative_goal
+from learner.onboard.control import ControlLimits
+from learner.onboard.pid import ExplorationConfig, PidController
+from learner.onboard.preprocess import mocap_position
+from learner.onboard.tof_layout import TofLayout
+from learner.onboard.tof_position import RoomConfig, TofLocator, observed
+from learner.timing import STEP_S, SUB_ACTIONS
+
+
+class Controller(Protocol):
+    """What the onboard loop calls once per 72 ms step."""
+
+    def reset(self, goal: np.ndarray) -> None:
+        """Start of an episode; goal (7,) = (x, y, z, qw, qx, qy, qz), cage frame."""
+
+    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """obs_step (D,): obs[t] as recorded; committed (2, 8, 4): (actions[t-1], actions[t]); goal (7,).
+        Returns actions[t+1], (8, 4) in [-1, 1], channels (roll, pitch, yaw, throttle)."""
+        ...
+
+
+TRIM_SOURCES = ("auto", "mocap", "tof", "readout", "off")
+RELATIVE_POSITIONS = ("auto", "mocap", "readout")
+# The speed gate per trim source. The LiDAR rows' policies wander about the goal faster than the Mocap rows' (the
+# median true speed over a flight's last 4 s, four drawn pairs: 0.09 to 0.17 m/s against 0.04 to 0.10; the ToF
+# fix's speed follows the truth's), so at 0.1 m/s their trim held for most of the hold and had not taken
+# the offset when the final error was measured.
+STILL_MPS = {"mocap": 0.1, "readout": 0.1, "tof": 0.2, "off": 0.0}
+
+
+@dataclasses.dataclass(frozen=True)
+class TrimConfig:
+    """[loop.trim] (the onboard program's --trim-config file: [trim]): the learnt controller's goal trim (see
+    the module's docstring)."""
+
+    # "mocap" | "tof" | "readout" | "off"; "auto": the first of mocap, tof and readout the controller can use
+    source: str = "auto"
+    gain_per_s: float = 1.0  # trim per second per metre of offset: a time constant of about a second
+    radius_m: float = 0.3  # integrates only this close to the goal, so the approach winds nothing up
+    # And only this slow: a steady offset, not a swing that the integral would feed. None: STILL_MPS[source].
+    still_mps: float | None = None
+    limit_m: float = 0.2  # per axis
+    room: RoomConfig = dataclasses.field(default_factory=RoomConfig)  # the walls that "tof" measures against
+    # The position the relative goal is taken from: "mocap" (measured), "readout" (the filter's, as the policy
+    # was trained); "auto": mocap where the configuration measures it. Independent of `source`.
+    relative_position: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.source not in TRIM_SOURCES:
+            raise ValueError(f"trim source={self.source!r}: one of {TRIM_SOURCES}")
+        if self.relative_position not in RELATIVE_POSITIONS:
+            raise ValueError(f"trim relative_position={self.relative_position!r}: one of {RELATIVE_POSITIONS}")
+        still = () if self.still_mps is None else (self.still_mps,)
+        if not all(v >= 0 for v in (self.gain_per_s, self.radius_m, *still, self.limit_m)):
+            raise ValueError(f"trim gain_per_s, radius_m, still_mps and limit_m must be >= 0: {self}")
+
+
+class LearntController:
+    """Filter plus policy, one step per call (the `Controller` protocol)."""
+
+    def __init__(
+        self,
+        filt: Filter,
+        policy: Policy,
+        data: DataConfig,
+        obs_slices: dict[str, tuple[int, int]],
+        sample: bool = False,
+        seed: int = 0,
+        readout: torch.nn.Module | None = None,
+        trim: TrimConfig | None = None,
+        tof_layout: TofLayout | None = None,
+    ):
+        self.filter, self.policy = filt.eval(), policy.eval()
+        self.readout = readout.eval() if readout is not None else None
+        self.data, self.sample, self.seed = data, sample, seed
+        self.obs_slices = obs_slices
+        trim = trim or TrimConfig()
+        source = trim.source
+        has_tof = (
+            tof_layout is not None
+            and {"lidar", "imu_attitude", "compass"} <= set(obs_slices)
+            and obs_slices["lidar"][1] - obs_slices["lidar"][0] == len(tof_layout.sensors)
+        )
+        unusable = {  # each source, and why this controller cannot use it
+            "mocap": "" if "mocap_pose" in data.streams else f"its configuration sees no mocap ({data.streams})",
+            "tof": "" if has_tof else "it needs the LiDAR, attitude and compass, and the drone's ToF layout for them",
+            "readout": "" if readout is not None else "it has no readout (its model has no relative_goal)",
+            "off": "",
+        }
+        if source == "auto":
+            source = next(s for s, why in unusable.items() if not why)
+        if unusable[source]:
+            raise ValueError(f"trim source {source!r}: {unusable[source]}")
+        self.trim_cfg, self.trim_source = trim, source
+        self.still_mps = STILL_MPS[source] if trim.still_mps is None else trim.still_mps
+        relative = trim.relative_position
+        if relative == "auto":
+            relative = "mocap" if readout is not None and not unusable["mocap"] else "readout"
+        elif readout is None or unusable[relative]:
+            why = "it has no relative goal (its model has no relative_goal)" if readout is None else unusable[relative]
+            raise ValueError(f"relative_position {relative!r}: {why}")
+        self.relative_position = relative
+        self.locator = TofLocator(tof_layout, trim.room) if source == "tof" else None
+        self.columns = obs_columns(obs_slices, data.streams, data.imu_yaw)
+        self.obs_width = max(stop for _, stop in obs_slices.values())
+        self.reset(np.array([0, 0, 1, 1, 0, 0, 0], np.float32))
+
+    def reset(self, goal: np.ndarray) -> None:
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.window_obs: list[np.ndarray] = []
+        self.window_acts: list[np.ndarray] = []  # actions[-1], actions[0], ...: window_acts[k] = actions[k-1]
+        self.z: torch.Tensor | None = None
+        self.s: torch.Tensor | None = None
+        self.older: np.ndarray | None = None  # committed[0] of the previous call: actions[t-2]
+        self.trim, self.trim_goal = np.zeros(3), np.asarray(goal, np.float64).copy()
+        self.last_position = np.full(3, np.nan)  # the trim's position one step ago
+        self.last_measured: np.ndarray | None = None  # and the mocap or ToF columns it came from
+
+    @torch.no_grad()
+    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        obs_step, committed, goal = np.asarray(obs_step), np.asarray(committed), np.asarray(goal)
+        if committed.shape != (2, SUB_ACTIONS, len(CHANNELS)) or goal.shape != (7,):
+            raise ValueError(f"committed {committed.shape} must be (2, 8, 4) and goal {goal.shape} (7,)")
+        if obs_step.shape != (self.obs_width,):
+            raise ValueError(f"obs_step has shape {obs_step.shape}, expected ({self.obs_width},) as recorded")
+        committed = np.clip(np.nan_to_num(committed), -1.0, 1.0).astype(np.float32)
+        x = torch.from_numpy(np.nan_to_num(obs_step[self.columns]).astype(np.float32))[None]
+        delay = self.data.action_delay
+        if self.z is None:
+            if not self.window_acts:
+                self.window_acts.append(committed[0].reshape(ACT_DIM))
+            self.window_acts.append(committed[1].reshape(ACT_DIM))
+            self.window_obs.append(x[0])
+            self.older = committed[0]
+            if len(self.window_obs) < self.filter.cfg.init_window:
+                return np.zeros((SUB_ACTIONS, len(CHANNELS)), np.float32)
+            self._initialise()
+        else:
+            u = committed[0] if delay == 0 else self.older
+            step = self.filter.filter_step(
+                self.z, self.s, torch.from_numpy(u.reshape(1, ACT_DIM)), self.filter.measure(x), mean_only=True
+            )
+            self.z, self.s = step["z"], step["s"]
+            self.older = committed[0]
+        feat = self.readout(self.z) if self.readout is not None else None
+        goal = self._trimmed(goal, obs_step, feat)
+        g = torch.from_numpy(goal_features(goal.astype(np.float32), self.data.goal_scale))[None]
+        if feat is not None:
+            rel = relative_goal(self._measured(feat, obs_step), g, self.data.goal_scale, self.filter.cfg.relative_yaw)
+            g = torch.cat([g, rel], -1)
+        out = self.policy(
+            torch.cat([self.z, self.s], -1),
+            torch.from_numpy(committed)[None],
+            g,
+            generator=self.generator,
+            deterministic=not self.sample,
+        )
+        return out[0].clamp(-1.0, 1.0).numpy()
+
+    def _measured(self, feat: torch.Tensor, obs_step: np.ndarray) -> torch.Tensor:
+        """The readout's features with the mocap position in place of the read-out one (relative_position
+        "mocap"), while the mocap delivers; through a dropout, the readout's."""
+        if self.relative_position != "mocap":
+            return feat
+        position = mocap_position(obs_step[slice(*self.obs_slices["mocap_pose"])])
+        if not np.all(np.isfinite(position)):
+            return feat
+        out = feat.clone()
+        out[0, :3] = torch.from_numpy(position.astype(np.float32))
+        return out
+
+    def _trimmed(self, goal: np.ndarray, obs_step: np.ndarray, feat: torch.Tensor | None) -> np.ndarray:
+        """The goal moved against the integrated offset; a new goal starts a new trim."""
+        if self.trim_source == "off":
+            return goal
+        if not np.array_equal(goal, self.trim_goal):
+            self.trim, self.trim_goal = np.zeros(3), goal.astype(np.float64)
+        frozen = False
+        if self.trim_source == "readout":
+            position = feat[0, :3].numpy().astype(np.float64)
+        else:
+            measured = obs_step[slice(*self.obs_slices["mocap_pose" if self.trim_source == "mocap" else "lidar"])]
+            # A tracker or a ToF ring that repeats its readings to the bit has frozen (a real one's noise, a few
+            # tenths of a millimetre, never does): its position would read as a drone hovering perfectly still.
+            frozen = self.last_measured is not None and np.array_equal(measured, self.last_measured)
+            self.last_measured = measured.copy()
+            position = mocap_position(measured) if self.trim_source == "mocap" else self._tof_position(obs_step, feat)
+        offset, speed = position - goal[:3], np.linalg.norm(position - self.last_position) / STEP_S
+        self.last_position = position
+        cfg = self.trim_cfg
+        # NaN (a mocap dropout, or the step after one) compares false: the trim holds, as it does while frozen.
+        if not frozen and np.linalg.norm(offset) <= cfg.radius_m and speed <= self.still_mps:
+            self.trim = np.clip(self.trim + cfg.gain_per_s * STEP_S * offset, -cfg.limit_m, cfg.limit_m)
+        return np.concatenate([goal[:3] - self.trim, goal[3:]])
+
+    def _tof_position(self, obs_step: np.ndarray, feat: torch.Tensor | None) -> np.ndarray:
+        """The position the ToF ranges fix, from the last one (or the readout, or the room's centre)."""
+        start = self.last_position
+        if not np.all(np.isfinite(start)):
+            room = self.trim_cfg.room
+            start = feat[0, :3].numpy() if feat is not None else (np.add(room.low_m, room.high_m) / 2)
+        return self.locator.locate(*observed(obs_step, self.obs_slices), start)
+
+    def _initialise(self) -> None:
+        """Initial state from the window, then filter steps through it (the paper's onboard start)."""
+        delay, w = self.data.action_delay, self.filter.cfg.init_window
+        x = torch.stack(self.window_obs)[None]  # (1, W, D)
+        u = torch.from_numpy(np.stack(self.window_acts[1 - delay : 1 - delay + w]))[None]  # u_k = actions[k-delay]
+        out = self.filter.run(x, u, mean_only=True)
+        self.z, self.s = out["z"][:, -1], out["s"][:, -1]
+        self.window_obs, self.window_acts = [], []
+
+
+def load_controller(path: str | Path, sample: bool = False, seed: int = 0, trim: TrimConfig | None = None,
+                    tof_layout: TofLayout | None = None) -> LearntController:  # fmt: skip
+    """The onboard controller from a checkpoint written by `flyhil train` (controller.pt); `tof_layout`, the
+    drone's ToF mounts, lets the LiDAR configurations' goal trim measure its position."""
+    parts = load_parts(path)
+    return LearntController(parts.filter, parts.policy, parts.data, parts.obs_slices, sample, seed, parts.readout,
+                            trim, tof_layout)  # fmt: skip
+
+
+def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int, trim: TrimConfig | None = None,
+                    tof_layout: TofLayout | None = None):  # fmt: skip
+    """The controller for the loop's slot (learner.controller.Controller), from its spec:
+    'pid' (fly to the goal), 'explore' (the PID chasing random targets), 'package.module:Class' (any class
+    with the Controller methods, built without arguments) or the path of a learnt controller's checkpoint.
+    The PID reads the loop's stream `buffers`; every other controller sees only what the loop hands it.
+    `trim`: a learnt controller's goal trim (learner.controller.TrimConfig; by default its defaults), which for
+    the LiDAR configurations measures the position from the ToF ranges where `tof_layout` gives the mounts."""
+    if spec in ("pid", "explore"):
+        exploration = ExplorationConfig() if spec == "explore" else None
+        return PidController(buffers, limits=limits, explore=exploration, seed=seed)
+    if ":" in spec and not Path(spec).exists():
+        module, _, name = spec.partition(":")
+        return getattr(importlib.import_module(module), name)()
+    return load_controller(spec, seed=seed, trim=trim, tof_layout=tof_layout)
