@@ -7,7 +7,7 @@ import importlib
 import sys
 
 # Modules under harness/commands/, each with add_parser(subparsers) that sets `func` on its parser.
-COMMANDS = ("hover", "fc", "mocap", "fly", "collect", "train", "evaluate", "robustness", "reproduce", "pairs")
+COMMANDS = ("hover", "fc", "mocap", "fly", "collect", "train", "evaluate", "robustness", "reproduce", "pairs", "results")
 
 
 def main(argv: list[str] | None = None) -> int:

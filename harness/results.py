@@ -1,0 +1,426 @@
+"""RESULTS.md, generated from the committed result rows under results/ (`flyhil results`).
+
+Each row is a folder results/<row-id>/ with the results.csv that `flyhil evaluate` wrote and a row.json that says
+what flew: the configuration and setting, the controller and its model's provenance, the preset it was trained
+with, the goal trim, where the relative goal's position came from, the scenario file, the seed, the command and
+the commit it ran at. The figures are computed as the evaluate report computes them (harness/report.py): the
+success rate over all the row's flights, the time to success and the final errors as mean ± std (numpy's std, the
+population one) over the successful flights whose value is finite, the wall hits over all flights.
+
+Standard library only, and nothing from learner/: the paper's figures are read from harness/report.py's source,
+not imported, so that generating (and checking) the results needs neither numpy nor torch.
+"""
+
+from __future__ import annotations
+
+import ast
+import csv
+import hashlib
+import json
+import math
+import os
+import statistics
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]  # the checkout that holds results/ and RESULTS.md
+RESULTS_MD = "RESULTS.md"
+README = "README.md"
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+
+# row.json's fields; each must be present (null where it does not apply, as a PID row's model fields).
+REQUIRED = ("configuration", "setting", "controller", "model_sha256", "model_commit", "trained_from", "preset", "trim",
+            "position", "scenarios", "seed", "command", "evaluated_at", "wall_s")  # fmt: skip
+CSV_COLUMNS = ("setting", "config", "success", "time_to_success_s", "final_position_error_cm", "final_yaw_error_deg",
+               "hit_wall", "disarmed", "error")  # fmt: skip
+
+SETTING_ORDER = ("yaw_off", "yaw_on")
+SETTING_NAMES = {"yaw_off": "Yaw disabled", "yaw_on": "Yaw active"}
+CONFIG_ORDER = ("mocapvel", "mocap", "lidarvel", "lidar")
+FALLBACK_CONFIG_NAMES = {"mocapvel": "MocapVel", "mocap": "Mocap", "lidarvel": "LiDARVel", "lidar": "LiDAR"}
+POSITIONS = ("measured", "readout", "n/a")
+TRIMS = ("auto", "off", "n/a")
+
+
+@dataclass(frozen=True)
+class Flight:
+    """The columns of one results.csv row that the table needs."""
+
+    success: bool
+    time_to_success_s: float
+    final_position_error_cm: float
+    final_yaw_error_deg: float
+    hit_wall: bool
+    disarmed: bool
+    error: str
+
+
+@dataclass(frozen=True)
+class Stats:
+    flights: int
+    successes: int
+    time_s: str
+    position_cm: str
+    yaw_deg: str
+    wall_hits: int
+    disarmed: int
+    errors: int
+
+    @property
+    def success(self) -> str:
+        return f"{100 * self.successes / self.flights:.0f}% ({self.successes}/{self.flights})"
+
+
+@dataclass(frozen=True)
+class Row:
+    id: str
+    meta: dict
+    stats: Stats
+
+    @property
+    def learnt(self) -> bool:
+        return self.meta["controller"] != "pid"
+
+    @property
+    def variant(self) -> int:
+        """0: the default (trim auto, relative position auto); 1: trim off, measured position; 2: the policy
+        alone (no trim, the readout's position); 3: the PID."""
+        if not self.learnt:
+            return 3
+        if self.meta["trim"] == "off":
+            return 2 if self.meta["position"] == "readout" else 1
+        return 0
+
+    def sort_key(self) -> tuple:
+        m = self.meta
+        return (_order(SETTING_ORDER, m["setting"]), _order(CONFIG_ORDER, m["configuration"]), self.variant,
+                m["controller"], self.id)  # fmt: skip
+
+
+def _order(order: tuple, value: str) -> tuple:
+    return (order.index(value), "") if value in order else (len(order), value)
+
+
+def mean_std(values: list[float], digits: int = 2) -> str:
+    """As harness/report.py's _mean_std: the finite values' mean ± population std, or "–" where there are none."""
+    v = [x for x in values if math.isfinite(x)]
+    if not v:
+        return "–"
+    return f"{statistics.fmean(v):.{digits}f} ± {statistics.pstdev(v):.{digits}f}"
+
+
+def aggregate(flights: list[Flight], with_yaw: bool) -> Stats:
+    """The report's table row for these flights (harness/report.py's table())."""
+    if not flights:
+        raise ValueError("no flights to aggregate")
+    ok = [f for f in flights if f.success]
+    return Stats(
+        flights=len(flights),
+        successes=len(ok),
+        time_s=mean_std([f.time_to_success_s for f in ok]),
+        position_cm=mean_std([f.final_position_error_cm for f in ok]),
+        yaw_deg=mean_std([f.final_yaw_error_deg for f in ok]) if with_yaw else "–",
+        wall_hits=sum(f.hit_wall for f in flights),
+        disarmed=sum(f.disarmed for f in flights),
+        errors=sum(bool(f.error) for f in flights),
+    )
+
+
+def _bool(text: str, where: str) -> bool:
+    if text not in ("True", "False"):
+        raise ValueError(f"{where}: {text!r} is not True or False")
+    return text == "True"
+
+
+def read_flights(path: Path, setting: str, config: str) -> list[Flight]:
+    """results.csv's flights; every one must be of the row's setting and configuration."""
+    if not path.is_file():
+        raise ValueError(f"{path}: missing (each row needs the results.csv that flyhil evaluate wrote)")
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{path}: missing column(s) {', '.join(missing)}")
+        flights = []
+        for n, r in enumerate(reader, start=2):
+            where = f"{path}:{n}"
+            if (r["setting"], r["config"]) != (setting, config):
+                raise ValueError(f"{where}: a flight of {r['setting']}/{r['config']}, the row is {setting}/{config}")
+            try:
+                flight = Flight(_bool(r["success"], where), float(r["time_to_success_s"]),
+                                float(r["final_position_error_cm"]), float(r["final_yaw_error_deg"]),
+                                _bool(r["hit_wall"], where), _bool(r["disarmed"], where), r["error"])  # fmt: skip
+            except ValueError as e:
+                raise ValueError(f"{where}: {e}") from None
+            flights.append(flight)
+    if not flights:
+        raise ValueError(f"{path}: no flights")
+    return flights
+
+
+def read_row(folder: Path) -> Row:
+    path = folder / "row.json"
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{path}: missing") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: not a JSON object")
+    missing = [k for k in REQUIRED if k not in meta]
+    if missing:
+        raise ValueError(f"{path}: missing field(s) {', '.join(missing)}")
+    for key, allowed in (("trim", TRIMS), ("position", POSITIONS)):
+        if meta[key] not in allowed:
+            raise ValueError(f"{path}: {key} {meta[key]!r} is not one of {allowed}")
+    scen = meta["scenarios"]
+    if not (isinstance(scen, dict) and "path" in scen and "sha256" in scen):
+        raise ValueError(f"{path}: scenarios must be {{path, sha256}}")
+    if meta["controller"] != "pid" and not isinstance(meta["trained_from"], dict):
+        raise ValueError(f"{path}: a learnt row's trained_from must be {{code_version, command}}")
+    flights = read_flights(folder / "results.csv", meta["setting"], meta["configuration"])
+    return Row(folder.name, meta, aggregate(flights, with_yaw=meta["setting"] == "yaw_on"))
+
+
+def load_rows(root: Path) -> list[Row]:
+    folders = sorted(p.parent for p in (root / "results").glob("*/row.json"))
+    folders += sorted(p.parent for p in (root / "results").glob("*/results.csv") if p.parent not in folders)
+    return sorted((read_row(f) for f in folders), key=Row.sort_key)
+
+
+def report_constants() -> dict:
+    """PAPER, SETTING_TITLES and CONFIG_NAMES as harness/report.py defines them, read from its source: importing it
+    would import numpy, matplotlib and the learner."""
+    found = {}
+    tree = ast.parse((Path(__file__).resolve().parent / "report.py").read_text(encoding="utf-8"))
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+            name = node.targets[0].id
+            if name in ("PAPER", "SETTING_TITLES", "CONFIG_NAMES"):
+                found[name] = ast.literal_eval(node.value)
+    if "PAPER" not in found:
+        raise ValueError("harness/report.py: no PAPER table")
+    return found
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _cell(text) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def _code(text) -> str:
+    return f"`{_cell(text)}`" if text not in (None, "") else "–"
+
+
+class _Names:
+    def __init__(self):
+        consts = report_constants()
+        self.paper = consts["PAPER"]
+        self.configs = {**FALLBACK_CONFIG_NAMES, **consts.get("CONFIG_NAMES", {})}
+
+    def config(self, config: str) -> str:
+        return self.configs.get(config, config)
+
+    def paper_cell(self, row: Row) -> str:
+        if not row.learnt:
+            return "–"
+        figures = self.paper.get((row.meta["setting"], row.meta["configuration"]))
+        if figures is None:
+            return "not flown"
+        rate, time_s, position, yaw = figures
+        return f"{rate}, {time_s} s, {position} cm" + (f", {yaw} deg" if row.meta["setting"] == "yaw_on" else "")
+
+
+def _controller(row: Row) -> str:
+    return "PID (full mocap state)" if not row.learnt else f"`{row.meta['controller']}`"
+
+
+def _preset(row: Row) -> str:
+    m = row.meta
+    extra = m.get("preset_overrides")
+    return f"{m['preset']} + `{_cell(extra)}`" if extra else str(m["preset"])
+
+
+def _trim(row: Row) -> str:
+    m = row.meta
+    source = m.get("trim_source")
+    return f"{m['trim']} ({source})" if m["trim"] == "auto" and source else str(m["trim"])
+
+
+def _position(row: Row) -> str:
+    return {"measured": "measured (mocap)", "readout": "readout (filter)", "n/a": "n/a"}[row.meta["position"]]
+
+
+def _scenario_title(scen: dict) -> str:
+    return f"`{scen['path']}` (sha256 {scen['sha256'][:12]})"
+
+
+HEADER = [
+    "# Results",
+    "",
+    "<!-- Generated by `flyhil results` from results/*/row.json and results.csv. Do not edit by hand: "
+    "`flyhil results` rewrites it, and `flyhil results --check` (a test) fails when it is stale. -->",
+    "",
+    "Generated by `flyhil results` from the committed rows under `results/` (do not edit by hand). Each row is a "
+    "folder with the `results.csv` that `flyhil evaluate` wrote and a `row.json` that says what flew: the model and "
+    "its provenance, the preset it was trained with, the goal trim, where its relative goal's position came from, "
+    "the scenario file, the seed, the command and the commit it ran at.",
+    "",
+    "The figures are computed as `flyhil evaluate`'s report computes them: the success rate over all the row's "
+    "flights; time to success and final errors as mean ± std (the population std) over the successful flights; "
+    "wall hits over all flights. *trim*: `auto` is the goal trim (integral action around the policy, not the "
+    "paper's), on the position in brackets (the mocap's, or the one the ToF ranges fix); `off` flies without it. "
+    "*position source*: where the learnt controller's relative goal takes the drone's position from: `measured`, "
+    "the mocap's measurement passed around the filter; `readout`, the filter's own state. A row with trim `off` and "
+    "position `readout` is the policy alone, the closest to the paper's method. The PID flies on the full mocap "
+    "state. *paper*: the paper's rate, time, position and orientation figures for that configuration.",
+    "",
+]
+
+
+def _table(rows: list[Row], names: _Names, setting: str) -> list[str]:
+    lines = [
+        "| configuration | controller | preset | trim | position source | success | time to success [s] | "
+        "final position error [cm] | final yaw error [deg] | wall hits | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        s = r.stats
+        lines.append(
+            f"| {names.config(r.meta['configuration'])} | {_controller(r)} | {_preset(r)} | {_trim(r)} | "
+            f"{_position(r)} | {s.success} | {s.time_s} | {s.position_cm} | "
+            f"{s.yaw_deg if setting == 'yaw_on' else '–'} | {s.wall_hits} | {names.paper_cell(r)} |"
+        )
+    return lines
+
+
+def _groups(rows: list[Row]) -> dict[tuple[str, str], list[Row]]:
+    """Rows by (scenario file, setting), the nine pairs' file first, in the rows' order."""
+    groups: dict[tuple[str, str], list[Row]] = {}
+    for r in rows:
+        groups.setdefault((r.meta["scenarios"]["path"], r.meta["setting"]), []).append(r)
+    main = "scenarios/fly_to_marker.toml"
+    keys = sorted(groups, key=lambda k: (k[0] != main, k[0], _order(SETTING_ORDER, k[1])))
+    return {k: groups[k] for k in keys}
+
+
+def _short(commit) -> str:
+    return commit[:10] if commit else "–"
+
+
+def render_results(rows: list[Row], root: Path) -> str:
+    names = _Names()
+    lines = list(HEADER)
+    if not rows:
+        lines += ["No rows yet.", ""]
+    seen_file = None
+    for (path, setting), group in _groups(rows).items():
+        if path != seen_file:
+            seen_file = path
+            seeds = sorted({str(r.meta["seed"]) for r in rows if r.meta["scenarios"]["path"] == path})
+            lines += [f"## {_scenario_title(group[0].meta['scenarios'])}, seed {', '.join(seeds)}", ""]
+        lines += [f"### {SETTING_NAMES.get(setting, setting)}", ""]
+        lines += [*_table(group, names, setting), ""]
+        odd = [r for r in group if r.stats.disarmed or r.stats.errors]
+        lines += [f"- `{r.id}`: {r.stats.disarmed} disarmed, {r.stats.errors} failed with an error" for r in odd]
+        if odd:
+            lines.append("")
+    lines += [
+        "## Provenance",
+        "",
+        "*model commit*: the last commit that touched the model file when the row was flown (marked where the file "
+        "has changed since); *trained from*: the checkpoint's recorded code version and command.",
+        "",
+        "| row | model file | model commit | trained from | evaluated at | wall time [s] | command |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        m = r.meta
+        if r.learnt:
+            model = root / m["controller"]
+            now = "" if model.is_file() and sha256(model) == m["model_sha256"] else " (file changed since)"
+            trained = m["trained_from"]
+            trained_cell = f"{_code(trained.get('code_version'))}: {_code(trained.get('command'))}"
+            model_cells = f"`{m['controller']}` | {_short(m['model_commit'])}{now} | {trained_cell}"
+        else:
+            model_cells = "– | – | –"
+        lines.append(f"| `{r.id}` | {model_cells} | {_short(m['evaluated_at'])} | {float(m['wall_s']):.0f} | "
+                     f"{_code(m['command'])} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def render_readme_block(rows: list[Row], root: Path) -> str:
+    """The README's headline table: per configuration and setting of the nine pairs, the default row, the policy
+    alone and the PID."""
+    names = _Names()
+    pick = [r for r in rows if r.meta["scenarios"]["path"] == "scenarios/fly_to_marker.toml" and r.variant in (0, 2, 3)]
+    lines = [
+        BEGIN,
+        "<!-- generated by `flyhil results` from results/; do not edit by hand -->",
+        "",
+        "| setting | configuration | controller | preset | trim | position source | success | time to success [s] | "
+        "final position error [cm] | final yaw error [deg] | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in pick:
+        s, m = r.stats, r.meta
+        lines.append(
+            f"| {SETTING_NAMES.get(m['setting'], m['setting']).lower()} | {names.config(m['configuration'])} | "
+            f"{_controller(r)} | {_preset(r)} | {_trim(r)} | {_position(r)} | {s.success} | {s.time_s} | "
+            f"{s.position_cm} | {s.yaw_deg if m['setting'] == 'yaw_on' else '–'} | {names.paper_cell(r)} |"
+        )
+    lines.append(END)
+    return "\n".join(lines)
+
+
+def readme_with_block(text: str, block: str) -> str | None:
+    """The README with its results block replaced, or None where it has no (well-ordered) markers."""
+    start, stop = text.find(BEGIN), text.find(END)
+    if start < 0 or stop < start:
+        return None
+    return text[:start] + block + text[stop + len(END) :]
+
+
+def generate(root: Path = ROOT) -> dict[Path, str]:
+    """What `flyhil results` writes: {path: text}, RESULTS.md and, where it has the markers, README.md."""
+    rows = load_rows(root)
+    out = {root / RESULTS_MD: render_results(rows, root)}
+    readme = root / README
+    if readme.is_file():
+        new = readme_with_block(readme.read_text(encoding="utf-8"), render_readme_block(rows, root))
+        if new is not None:
+            out[readme] = new
+    return out
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _differs(path: Path, text: str) -> bool:
+    return not path.is_file() or path.read_text(encoding="utf-8") != text
+
+
+def stale(root: Path = ROOT) -> list[Path]:
+    """The files that differ from what `flyhil results` would write."""
+    return [p for p, text in generate(root).items() if _differs(p, text)]
+
+
+def write(root: Path = ROOT) -> list[Path]:
+    """Write the files that differ from what they should be; return them."""
+    changed = [(p, text) for p, text in generate(root).items() if _differs(p, text)]
+    for p, text in changed:
+        atomic_write_text(p, text)
+    return [p for p, _ in changed]
