@@ -29,6 +29,7 @@ def data_dir(name: str) -> Path:
             return path
     raise FileNotFoundError(f"no {name}/ folder found; looked in: {', '.join(map(str, candidates))}")
 
+
 def atomic_write(path: Path, write) -> None:
     """`write(fh)` into a temporary file beside `path`, synced, then renamed over it: a crash or kill -9
     leaves the old file or the new one, never half of either."""

@@ -8,6 +8,8 @@ camera-control pin and a VTX.
 
 from __future__ import annotations
 
+from learner.onboard.msp.commands import ARMING_DISABLE_FLAG_NAMES, arming_disable_flag_names  # noqa: F401 (re-exported)
+
 # (name, permanent id) in boxId_e order, active ones only.
 ACTIVE_BOXES: tuple[tuple[str, int], ...] = (
     ("ARM", 0),

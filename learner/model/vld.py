@@ -1,6 +1,6 @@
 """Switching-linear variational latent dynamics: the paper's section "Variational Latent Dynamics".
 
-Generative model, per 72 ms step (u_t drives z_t -> z_{t+1}; see `learner.data` for which recorded action
+Generative model, per 72 ms step (u_t drives z_t -> z_{t+1}; see `learner.model.inputs` for which recorded action
 that is):
     s_t ~ N(g(s_{t-1}, z_{t-1}, u_{t-1}))                      transition over s (Gaussian MLP)
     alpha_t = sigmoid(W s_t + b)                                mixing weights over m base matrices
@@ -11,7 +11,7 @@ that is):
 
 The reward head comes in two kinds (`reward_head`). "mlp", the paper's: an MLP from (z, a, goal) to r. And
 "readout": an MLP reads the mocap truth (position, velocity, yaw) out of sg(z), trained on the recorded
-truth, and r is the paper's formula (learner.reward) of that readout, the goal and the action. The paper's
+truth, and r is the paper's formula (learner.model.reward) of that readout, the goal and the action. The paper's
 MLP had to learn a squared distance to goals relabelled anywhere in the cage: its error near the goal
 (0.017 on the training flights' states, the penalty of 13 cm) was as large as the reward differences that
 place the drone in the last 15 cm. The readout reads held-out positions to about 5 cm away from the walls
@@ -304,7 +304,7 @@ def relative_goal(feat: Tensor, goal: Tensor, goal_scale: float, yaw: bool = Fal
 
 def readout_reward(feat: Tensor, a: Tensor, goal: Tensor, goal_scale: float, reward_scale: float,
                    yaw_enabled: bool) -> Tensor:  # fmt: skip
-    """The paper's reward (learner.reward) of truth features (..., 8), actions (..., 32) and goal features."""
+    """The paper's reward (learner.model.reward) of truth features (..., 8), actions (..., 32) and goal features."""
     r = -(feat[..., :3] - goal[..., :3] * goal_scale).pow(2).sum(-1)
     r = r - VELOCITY_WEIGHT * feat[..., 3:6].pow(2).sum(-1)
     r = r - CONTROL_WEIGHT * a.unflatten(-1, (8, 4)).pow(2).sum(-1).mean(-1)

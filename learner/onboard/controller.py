@@ -4,7 +4,7 @@ Timing at a step boundary t (the paper's control-loop timing figure, in the reco
 just assembled obs[t] from the window (t-1, t]; actions[t-1] has been flown, actions[t] is being flown now and
 was chosen one interval ago. Both are "committed". The controller returns actions[t+1], which the loop flies
 in (t+1, t+2]. Which of the committed actions the model treats as driving z_t -> z_{t+1} is the training
-config's `action_delay` (see learner.data), stored in the checkpoint.
+config's `action_delay` (see learner.model.inputs), stored in the checkpoint.
 
 The learnt controller loads only what the drone needs (the paper's appendix "Onboard Computational Cost"):
 the filter (q_meas, the z and s transitions, the initial-state encoder) and the policy; no decoder, reward or
@@ -18,7 +18,7 @@ static map from state and goal to action, so the few centimetres by which its mo
 offset at the goal, which it has no state to integrate away. Near the goal, while the drone hovers nearly still,
 the trim integrates the offset between a position and the goal, and moves the goal the policy is given against
 it. The position is measured where the configuration can: the mocap position, or for the LiDAR rows the one
-that the ToF ranges fix in the room's walls (learner.tof_position); else the filter's readout. It holds while
+that the ToF ranges fix in the room's walls (learner.onboard.tof_position); else the filter's readout. It holds while
 the position is missing or frozen. `source = "off"` flies the policy alone, as the paper did.
 
 The relative goal (a model with vld `relative_goal`): the policy sees the goal minus the drone's position,
@@ -266,11 +266,11 @@ def load_controller(path: str | Path, sample: bool = False, seed: int = 0, trim:
 
 def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int, trim: TrimConfig | None = None,
                     tof_layout: TofLayout | None = None):  # fmt: skip
-    """The controller for the loop's slot (learner.controller.Controller), from its spec:
+    """The controller for the loop's slot (learner.onboard.controller.Controller), from its spec:
     'pid' (fly to the goal), 'explore' (the PID chasing random targets), 'package.module:Class' (any class
     with the Controller methods, built without arguments) or the path of a learnt controller's checkpoint.
     The PID reads the loop's stream `buffers`; every other controller sees only what the loop hands it.
-    `trim`: a learnt controller's goal trim (learner.controller.TrimConfig; by default its defaults), which for
+    `trim`: a learnt controller's goal trim (learner.onboard.controller.TrimConfig; by default its defaults), which for
     the LiDAR configurations measures the position from the ToF ranges where `tof_layout` gives the mounts."""
     if spec in ("pid", "explore"):
         exploration = ExplorationConfig() if spec == "explore" else None

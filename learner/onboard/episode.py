@@ -94,7 +94,6 @@ class Episode:
             raise EpisodeError(f"{self.name}: actions outside the normalised range [-1, 1]")
 
 
-
 def save_episode(ep: Episode, folder: str | Path) -> Path:
     """Write `ep` as folder/<name>.npz, then add it to folder/index.json; both atomically."""
     folder = Path(folder)

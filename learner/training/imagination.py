@@ -5,7 +5,7 @@ so the agent never shapes the filter). The state the agent sees is (z_t, s_t): t
 "z". The policy also sees the two committed actions, because the loop flies each action one interval after
 it is chosen (the augmented MDP of the paper's "Environment" section); it outputs the next interval's 8
 sub-actions, tanh-squashed and scaled. The paper's 54 ms moving average is not here: the onboard loop applies
-it after the controller (learner.control.CommandShaper) and records the actions before it, so the smoothing
+it after the controller (learner.onboard.control.CommandShaper) and records the actions before it, so the smoothing
 is part of the plant the model learns from the recorded data.
 
   policy objective  J = sum_{i<H} gamma^i r(z_{t+i}, a_{t+i}, goal) + gamma^H V(z_{t+H}, c_{t+H}, goal)
