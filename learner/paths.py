@@ -12,6 +12,7 @@ import tempfile
 from pathlib import Path
 
 _CHECKOUT = Path(__file__).resolve().parent.parent
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"  # drone.toml, presets.toml
 
 
 def data_dir(name: str) -> Path:

@@ -38,7 +38,7 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     scenario.write_text(ONE_PAIR)
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "harness.cli", "reproduce", "--out", str(out), "--pid-minutes", "0.4",
-           "--total-minutes", "0.8", "--rounds", "1", "--iterations", "30", "--train-config", "tiny",
+           "--total-minutes", "0.8", "--rounds", "1", "--iterations", "30", "--preset", "tiny",
            "--episode-seconds", "12", "--policy-episode-seconds", "8", "--policy-goal-seconds", "3",
            "--scenarios", str(scenario),
            "--select-pairs", "1", "--workers", "1"]  # fmt: skip
@@ -59,7 +59,7 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     # Model, then controller iterations; the second round goes on from the first's model for a third as many
     # (--round-fraction 0.33) model iterations, and trains a fresh policy and critic for as many controller
     # iterations (warm_agent).
-    tiny = load_config("tiny")
+    tiny = load_config("mocapvel", "tiny")
     assert not tiny.warm_agent
     for r, iterations in ((0, 30 + tiny.agent_iterations), (1, 10 + tiny.agent_iterations)):
         log = [json.loads(line) for line in (out / f"train_r{r}" / "train_log.jsonl").read_text().splitlines()]

@@ -38,7 +38,7 @@ def data(tmp_path):
 
 
 def tiny(**over):
-    return load_config("tiny", {"iterations": 30, "checkpoint_every": 10, "eval_every": 10, **over})
+    return load_config("mocapvel", "tiny", {"iterations": 30, "checkpoint_every": 10, "eval_every": 10, **over})
 
 
 def corrupt(folder, name, **arrays):
@@ -218,16 +218,26 @@ def test_near_goals_lie_within_reach_of_their_start_and_the_rest_fill_the_goal_b
 
 
 def test_configs_are_typed_and_a_typo_is_an_error(tmp_path):
-    (tmp_path / "c.toml").write_text('preset = "mocap"\nseed = 3\n[agent]\nhorizon = 5\n')
-    cfg = load_config(str(tmp_path / "c.toml"))
+    (tmp_path / "c.toml").write_text("seed = 3\n[agent]\nhorizon = 5\n")
+    cfg = load_config("mocap", f"default,{tmp_path / 'c.toml'}")
     assert cfg.seed == 3 and cfg.agent.horizon == 5 and cfg.vld.init_encoder == "rnn"
     assert cfg.model_batch == 64 and cfg.agent.batch == 128  # the paper's table
     assert train_mod.TrainConfig().agent.gamma == 0.95 and cfg.agent.gamma == 0.9  # the paper's; the harness's
     (tmp_path / "bad.toml").write_text("[agent]\nhorizn = 5\n")
     with pytest.raises(ValueError, match=r"unknown key.*horizn"):
-        load_config(str(tmp_path / "bad.toml"))
-    with pytest.raises(ValueError, match="neither a preset"):
+        load_config("mocapvel", f"default,{tmp_path / 'bad.toml'}")
+    with pytest.raises(ValueError, match=r"unknown key.*horizn"):
+        load_config("mocapvel", overrides=train_mod.parse_set(["agent.horizn=5"]))
+    with pytest.raises(ValueError, match="neither one of"):
+        load_config("mocapvel", "nonsense")
+    with pytest.raises(ValueError, match="configuration 'nonsense'"):
         load_config("nonsense")
+    assert (
+        load_config(
+            "mocapvel", overrides=train_mod.parse_set(["agent.horizon=7", "vld.init_encoder=rnn"])
+        ).agent.horizon
+        == 7
+    )
 
 
 def test_flyhil_train_writes_checkpoints_log_and_figure(data, tmp_path, capsys):
@@ -240,7 +250,7 @@ def test_flyhil_train_writes_checkpoints_log_and_figure(data, tmp_path, capsys):
                 "train",
                 "--data",
                 str(data),
-                "--config",
+                "--preset",
                 "tiny",
                 "--out",
                 str(out),
@@ -268,7 +278,9 @@ def test_training_on_synthetic_flights_learns_to_predict(tmp_path):
     folder = tmp_path / "data"
     for ep in flights(6, steps=400, seed=50):
         save_episode(ep, folder)
-    cfg = load_config("mocapvel", {"iterations": 400, "agent_start": 300, "agent_iterations": 100, "eval_every": 400})
+    cfg = load_config(
+        "mocapvel", overrides={"iterations": 400, "agent_start": 300, "agent_iterations": 100, "eval_every": 400}
+    )
     metrics = train(cfg, folder, tmp_path / "run", progress=False)
     _, held_out = split_episodes(flights(6, steps=400, seed=50), cfg.data.val_fraction, cfg.seed)
     spread = float(np.var(np.concatenate(Windows(held_out, cfg.data).x), axis=0).mean())

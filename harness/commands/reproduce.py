@@ -7,9 +7,9 @@ where they stopped):
   3. rounds   collect more flight with the learnt controller and train on, from where the last training
               stopped, until `--total-minutes` (the paper: about 30 minutes, some 25,000 model steps);
   4. select   one round's controller: each round trains a fresh policy and critic, and a later one can fly
-              worse (the Mocap yaw-active row's round 2 flew 4/9 where its round 1 flew 8/9). Each flies
-              `--select-pairs` pairs drawn for this (`flyhil pairs --seed --select-seed`: neither the scenario
-              file's nor the README's checks, seeds 1 and 2), with its goal trim; the one with the most
+              worse. Each flies `--select-pairs` pairs drawn for this (`flyhil pairs --seed --select-seed`:
+              neither the scenario file's nor the drawn check pairs of seeds 1 and 2), with its goal trim; the
+              one with the most
               successes, then the fewest wall hits, then the lowest final error, is kept (DIR/selection.json);
   5. evaluate that controller (with its goal trim, and its policy alone) and the PID baseline on the
               scenario file, and write their reports.
@@ -26,12 +26,13 @@ import os
 import shlex
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
 
 from harness.collection import collect
+from harness.commands.train import add_preset_options
 from harness.evaluate import plan, run_all
 from harness.report import write_report
 from harness.scenarios import Scenario, load_scenario, random_pairs
@@ -41,7 +42,26 @@ from learner.onboard.recorder import code_version
 from learner.onboard.streams import CONFIGS
 from learner.paths import atomic_write
 from learner.timing import STEP_S
-from learner.training.train import PRESETS, load_config, train
+from learner.training.train import load_config, parse_set, train
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """The pipeline's schedule (the paper: about 10 minutes of PID flight, 30 in all); each an option of its own."""
+
+    pid_minutes: float = 10.0
+    total_minutes: float = 30.0
+    episode_seconds: float = 60.0
+    # A learnt controller hovers at its goal: short episodes with goals that change visit more of the cage,
+    # the walls included, where the readout needs data (docs/experiments/policy-episodes.md, moving-goals.md).
+    policy_episode_seconds: float = 20.0
+    policy_goal_seconds: float = 7.0
+    rounds: int = 2
+    # A later round's model starts trained, and its prediction errors settle within a third of the first
+    # round's updates (docs/experiments/cpu-budget.md).
+    round_fraction: float = 0.33
+    select_pairs: int = 12  # drawn pairs (`flyhil pairs --seed select_seed`), none of the evaluations' pairs
+    select_seed: int = 3
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -50,37 +70,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", choices=sorted(CONFIGS), default="mocapvel")
     p.add_argument("--yaw", choices=("off", "on"), default="off")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--pid-minutes", type=float, default=10.0)
-    p.add_argument("--total-minutes", type=float, default=30.0)
-    p.add_argument("--episode-seconds", type=float, default=60.0, help="length of one PID exploration episode")
-    # A learnt controller's episode with one goal flies to it and hovers there: in 60 s episodes a round visits
-    # ten goals, and the drone hovers near the walls only where one of them happens to lie. There the readout
-    # of the MocapVel controller trained that way read the position 12 to 30 cm towards the centre. Two
-    # MocapVel pipelines that shared their PID data and round 0 flew the nine pairs 9/9, 8.4 cm with 20 s
-    # episodes and 8/9, 14.3 cm with 60 s (README, "Results so far"). Goals that change within an episode
-    # (harness.collection.GoalSchedule) visit some three times as many.
-    p.add_argument("--policy-episode-seconds", type=float, default=20.0,
+    d = Pipeline()
+    p.add_argument("--pid-minutes", type=float, default=d.pid_minutes)
+    p.add_argument("--total-minutes", type=float, default=d.total_minutes)
+    p.add_argument("--episode-seconds", type=float, default=d.episode_seconds,
+                   help="length of one PID exploration episode")  # fmt: skip
+    p.add_argument("--policy-episode-seconds", type=float, default=d.policy_episode_seconds,
                    help="length of one learnt-controller episode")  # fmt: skip
-    p.add_argument("--policy-goal-seconds", type=float, default=7.0,
+    p.add_argument("--policy-goal-seconds", type=float, default=d.policy_goal_seconds,
                    help="a learnt-controller episode gets a new goal about this often (0: one goal)")  # fmt: skip
-    p.add_argument("--rounds", type=int, default=2, help="learnt-controller collection rounds after the first")
+    p.add_argument("--rounds", type=int, default=d.rounds, help="learnt-controller collection rounds after the first")
     p.add_argument("--iterations", type=int, help="model iterations of the first training (default: the preset's)")
     p.add_argument("--agent-iterations", type=int, help="controller iterations of the first training (the preset's)")
-    # A later round's model starts trained: in three earlier pipelines (0.5, so 1500 updates) its held-out 1-
-    # and 10-step prediction errors were where they would end after 500 (runs/mocap-yaw-off-v8 round 2: 10-step
-    # 0.00102 at 500, 0.00122 at 1500). A third of the first round's budget keeps the pipeline within the hour.
-    p.add_argument(
-        "--round-fraction",
-        type=float,
-        default=0.33,
-        help="a later round goes on from the last one for this fraction of the first one's model iterations",
-    )
-    p.add_argument("--train-config", help="a training preset or TOML file (default: the drone configuration's)")
+    p.add_argument("--round-fraction", type=float, default=d.round_fraction,
+                   help="a later round trains on for this fraction of the first one's model iterations")  # fmt: skip
+    add_preset_options(p)
     p.add_argument("--scenarios", default="scenarios/fly_to_marker.toml")
-    p.add_argument(
-        "--select-pairs", type=int, default=12, help="drawn pairs each round's controller flies (0: the last)"
-    )
-    p.add_argument("--select-seed", type=int, default=3, help="the seed that draws them")
+    p.add_argument("--select-pairs", type=int, default=d.select_pairs,
+                   help="drawn pairs each round's controller flies (0: the last)")  # fmt: skip
+    p.add_argument("--select-seed", type=int, default=d.select_seed, help="the seed that draws them")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     p.set_defaults(func=run)
@@ -153,10 +161,9 @@ def best_round(scores: dict[int, dict]) -> int:
 def run(args: argparse.Namespace) -> int:
     if not 0 < args.pid_minutes <= args.total_minutes:
         raise ValueError(f"--pid-minutes {args.pid_minutes} must be in (0, --total-minutes {args.total_minutes}]")
-    train_preset = args.train_config or (args.config if args.config in PRESETS else "mocapvel")
     given = {"iterations": args.iterations, "agent_iterations": args.agent_iterations}
-    overrides = {"seed": args.seed} | {k: v for k, v in given.items() if v is not None}
-    first = load_config(train_preset, overrides)  # a bad config fails now, not after the first collection
+    overrides = parse_set(args.set) | {"seed": args.seed} | {k: v for k, v in given.items() if v is not None}
+    first = load_config(args.config, args.preset, overrides)  # a bad config fails now, not after the first collection
     if not 0 < args.round_fraction <= 1:
         raise ValueError(f"--round-fraction {args.round_fraction} must be in (0, 1]")
     # A later round starts from the last one's networks: its KL is already at full weight.
@@ -184,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
     run_dirs = [out / f"train_r{r}" for r in range(args.rounds + 1)]
     controllers = [run_dir / "controller.pt" for run_dir in run_dirs]
     for r, run_dir in enumerate(run_dirs):
-        cfg = load_config(train_preset, later if r else overrides)
+        cfg = load_config(args.config, args.preset, later if r else overrides)
         warm = run_dirs[r - 1] / "checkpoint.pt" if r else None
         stages.run(
             f"train_r{r}", lambda run_dir=run_dir, cfg=cfg, warm=warm: train(cfg, data, run_dir, warm_start=warm)

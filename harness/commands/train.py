@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 import sys
 
-from learner.training.train import PRESETS, TrainingDiverged, load_config, train
+from learner.onboard.streams import CONFIGS
+from learner.training.train import TrainingDiverged, load_config, parse_set, presets, train
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train the learnt model and controller", description=__doc__)
     p.add_argument("--data", required=True, help="folder of recorded episodes (index.json + .npz)")
-    p.add_argument("--config", default="mocapvel", help=f"a preset {sorted(PRESETS)} or a TOML file")
+    p.add_argument("--config", choices=sorted(CONFIGS), default="mocapvel", help="drone configuration")
+    add_preset_options(p)
     p.add_argument("--out", required=True, help="run folder: checkpoints, log and figures; resumed if present")
     p.add_argument("--iterations", type=int, help="override the config's model iteration count")
     p.add_argument("--agent-iterations", type=int, help="override the config's controller iteration count")
@@ -20,11 +22,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def add_preset_options(p: argparse.ArgumentParser) -> None:
+    """The training-config options `train` and `reproduce` share (learner/configs/presets.toml)."""
+    p.add_argument("--preset", default="default",
+                   help=f"training presets, comma separated, applied left to right: {sorted(presets()['presets'])} "
+                        "or TOML files")  # fmt: skip
+    p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="override config keys after the presets, e.g. agent.horizon=10")  # fmt: skip
+
+
 def run(args: argparse.Namespace) -> int:
     given = {"iterations": args.iterations, "agent_iterations": args.agent_iterations, "seed": args.seed,
              "device": args.device}  # fmt: skip
-    overrides = {k: v for k, v in given.items() if v is not None}
-    cfg = load_config(args.config, overrides)
+    overrides = parse_set(args.set) | {k: v for k, v in given.items() if v is not None}
+    cfg = load_config(args.config, args.preset, overrides)
     try:
         metrics = train(cfg, args.data, args.out)
     except TrainingDiverged as e:

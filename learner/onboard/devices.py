@@ -18,9 +18,7 @@ from typing import Any
 from learner.config import from_toml
 from learner.onboard.drivers.mocap_receiver import MocapReceiver
 from learner.onboard.drivers.msp_client import PySerialLink, SerialLink
-from learner.paths import data_dir
-
-CONFIG_DIR = Path(__file__).parent.parent / "configs"
+from learner.paths import CONFIG_DIR, data_dir
 
 
 @dataclass(frozen=True)

@@ -1,14 +1,15 @@
 """Training: the latent dynamics model and the model-based actor-critic, interleaved (Algorithm "Model-based
-Actor-Critic", the optimisation part). Read top to bottom: the config, the presets, then `train`.
+Actor-Critic", the optimisation part). Read top to bottom: the config, its presets (learner/configs/
+presets.toml), then `train`.
 
 Two phases. First `iterations` model iterations: one model update on a batch of windows (ELBO + reward),
 then, after `agent_start` model-only iterations, one imagined batch from random filtered states of that batch,
 an actor update and a critic update with a Polyak-averaged target (the paper's interleaved loop). Then
 `agent_iterations` controller iterations on the frozen model: every training window is filtered once, and
 each iteration imagines from random states of that pool with goals drawn anew from the goal box. There a
-controller update needs no model update beside it, which would double its cost (benchmarks/bench_learner.py,
-here: 5.71 model and 4.75 controller updates a second), so the controller gets all its updates this way in the
-drone presets. Each part has its own Adam optimiser and update rate.
+controller update needs no model update beside it, which would about double its cost
+(benchmarks/bench_learner.py measures both), so the controller gets all its updates this way in the drone
+presets. Each part has its own Adam optimiser and update rate.
 
 Outputs in the run folder: checkpoint.pt (everything, to resume), controller.pt (the onboard parts only),
 train_log.jsonl (one line of metrics per evaluation) and model_predictions.png beside it. Checkpoints are
@@ -38,6 +39,7 @@ from learner.model.inputs import ACT_DIM, CHANNELS, GOAL_DIM, DataConfig, goal_f
 from learner.model.reward import reward
 from learner.model.vld import VLD, VLDConfig, relative_goal_dim
 from learner.onboard.episode import load_folder
+from learner.paths import CONFIG_DIR
 from learner.timing import SUB_ACTIONS
 from learner.training.figures import column_index, plot_predictions
 from learner.training.imagination import actor_gradients, agent_losses, polyak
@@ -60,7 +62,7 @@ class TrainConfig:
     kl_warmup: int = 1000  # iterations over which the KL weight rises linearly from 0 to 1
     agent_start: int = 2000  # model-only iterations before the actor and critic train
     # A warm start (`train(warm_start=...)`) also takes the other run's policy and critic. False: only its
-    # model, with a fresh policy and critic trained from the start (see HARNESS_LEARNER).
+    # model, with a fresh policy and critic trained from the start (presets.toml's [presets.harness]).
     warm_agent: bool = True
     model_every: int = 1  # update rates, in iterations
     actor_every: int = 1
@@ -74,6 +76,9 @@ class TrainConfig:
     loss: LossWeights = field(default_factory=LossWeights)
 
 
+PRESETS_FILE = CONFIG_DIR / "presets.toml"
+
+
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for k, v in over.items():
@@ -81,119 +86,65 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-# The paper's drone configurations, with the recorder's obs column names (learner.onboard.preprocess). The goal
-# stream never enters the model: it conditions the reward, value and policy, and is relabelled in training.
-IMU = ["imu_attitude", "imu_acc", "battery"]
-# The dataclass defaults are the paper's (its appendix tables); the drone presets fit one training into about
-# 20 minutes of a 2-core CPU instead of days of a GPU: a 10x model learning rate and few model iterations,
-# then the controller's updates on the frozen model, where no model update runs beside each. 3000 controller
-# updates, not the 6000 the earlier rows trained with: on the same model and data (the MocapVel yaw-disabled
-# pipeline's round 0, which is the same to the bit at either) the imagined return stood at -5.28 after 3000
-# and -5.62 after 6000, and the pipeline at 3000 flew its row as well (README) within the hour. The horizon is
-# longer than the paper's 3 to 10 steps: over 0.7 s a policy never saw that a fast climb overshoots.
-# Where the harness's learner departs from the paper's (learner.model.vld): the reward is the paper's formula of a
-# learnt readout of the truth, the policy and value see the goal relative to that readout, and half the
-# controller's imagined goals lie near the drone. The paper's learner (the MocapVel row at 6eb722f: 5/9,
-# 16.5 cm) stopped 40 cm short of goals near the walls. Retrained with the readout reward alone, its policy
-# still held still in its own model, at (0.67, 0.54) m for a goal at (0.9, 0.9) m, where a PD controller on
-# the readout, flown in the same model, reached the goal (imagined return -1.9 against -6.4). With the
-# relative goal and the near goals, the controller phase alone on the same data and model flew 7 of 9.
-# In later rounds the policy and critic start afresh on the retrained model: taken over from the round
-# before, their mean KL from the prior rose from 2 to 19 within 2500 iterations (saturated, bang-bang
-# actions) and round 1's controller hit the walls in 5 of 9 flights, where round 0's had flown 7 of 9.
-# With yaw active they also see the yaw error, as the position error: the paper's learner flew 5/9 (MocapVel).
-# The discount is 0.9, not the paper's 0.95. The actor's objective ends in gamma^H V, 0.28 of the weight after
-# 25 steps at 0.95 and 0.07 at 0.9, and near the goal the critic's error (RMSE about 0.9 on returns near -8.5)
-# is larger than the reward differences that place the drone in the last 10 cm. Trained at 0.95, the MocapVel
-# controller committed until 20f289c settled 12 cm off the centre goal with its readout right to 2 cm. Its
-# controller phase, rerun on its model with 20 minutes of new flights, flew the nine pairs 9/9, 9.6 cm at 0.9
-# against 9/9, 12.8 cm at 0.95 (same data and seed), and twelve drawn pairs 9.7 against 11.8 cm. At the four
-# pairs where its readout was right to 4 cm it settled 6, 4, 8 and 5 cm off at 0.9, against 10, 7, 15 and 9 cm.
-HARNESS_LEARNER: dict[str, Any] = {
-    "vld": {"reward_head": "readout", "relative_goal": True, "relative_yaw": True},
-    "agent": {"near_goal_fraction": 0.5, "gamma": 0.9},
-    "warm_agent": False,
-}
-CPU_BUDGET: dict[str, Any] = _merge(
-    HARNESS_LEARNER,
-    {
-        "iterations": 3000,
-        "model_lr": 3e-3,
-        "kl_warmup": 500,
-        "agent_start": 3000,
-        "agent_iterations": 3000,
-        "reward_iterations": 2000,
-        "checkpoint_every": 500,
-        "agent": {"horizon": 25},
-    },
-)
-PRESETS: dict[str, dict[str, Any]] = {
-    "mocapvel": CPU_BUDGET,  # and the defaults: DataConfig.streams are its streams
-    # Without velocity the initial state must be inferred from a longer history: a GRU, as in the paper.
-    "mocap": _merge(
-        CPU_BUDGET,
-        {
-            "data": {"streams": ["mocap_pose", *IMU], "imu_yaw": False},  # see DataConfig.imu_yaw
-            "vld": {"init_encoder": "rnn", "init_window": 8},
-            "figure_columns": ["mocap_pose[0]", "mocap_pose[1]", "mocap_pose[2]"],
-        },
-    ),
-    "lidarvel": _merge(
-        CPU_BUDGET,
-        {
-            "data": {"streams": ["lidar", "lidar_rate", "lidar_velocity", "compass", *IMU]},
-            "vld": {"init_encoder": "rnn", "init_window": 8},
-            "figure_columns": ["lidar_velocity[0]", "lidar_velocity[2]", "compass[0]"],
-        },
-    ),
-    "lidar": _merge(
-        CPU_BUDGET,
-        {
-            "data": {"streams": ["lidar", "lidar_rate", "compass", *IMU]},
-            "vld": {"init_encoder": "rnn", "init_window": 8},
-            "figure_columns": ["lidar[0]", "compass[0]"],
-        },
-    ),
-    # Small and fast, for tests and smoke runs on synthetic data.
-    "tiny": _merge(
-        HARNESS_LEARNER,
-        {
-            "iterations": 60,
-            "agent_iterations": 20,
-            "reward_iterations": 10,
-            "reward_batch": 16,
-            "kl_warmup": 20,
-            "agent_start": 20,
-            "eval_every": 20,
-            "checkpoint_every": 20,
-            "data": {"window": 20, "action_delay": 0},  # the synthetic point mass answers within the step
-            "vld": {"z_dim": 6, "s_dim": 4, "bases": 4, "hidden": [32], "h_dim": 4},
-            "agent": {"hidden": [32], "horizon": 3, "batch": 16},
-            "model_batch": 8,
-        },
-    ),
-}
+def presets() -> dict[str, dict[str, Any]]:
+    """learner/configs/presets.toml: {"configurations": {name: overlay}, "presets": {name: overlay}}."""
+    with open(PRESETS_FILE, "rb") as fh:
+        return tomllib.load(fh)
 
 
-def load_config(name_or_path: str, overrides: dict[str, Any] | None = None) -> TrainConfig:
-    """A preset by name, or a TOML file whose optional `preset = "..."` key names the preset it changes."""
-    if name_or_path in PRESETS:
-        raw = {"preset": name_or_path}
-    elif Path(name_or_path).is_file():
-        with open(name_or_path, "rb") as fh:
+def _overlay(name: str, table: dict[str, dict[str, Any]], seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A preset by name, or a TOML file, with the overlays it names applied first."""
+    if name in table:
+        raw = dict(table[name])
+    elif name.endswith(".toml") and Path(name).is_file():
+        with open(name, "rb") as fh:
             raw = tomllib.load(fh)
     else:
-        raise ValueError(f"--config {name_or_path!r}: neither a preset {sorted(PRESETS)} nor a TOML file")
-    preset = raw.pop("preset", "mocapvel")
-    if preset not in PRESETS:
-        raise ValueError(f"{name_or_path}: unknown preset {preset!r}; known: {sorted(PRESETS)}")
-    base = _merge(dataclasses.asdict(TrainConfig()), PRESETS[preset])
-    return from_dict(TrainConfig, _nested(_merge(_merge(base, raw), overrides or {})), name_or_path)
+        raise ValueError(f"preset {name!r}: neither one of {sorted(table)} nor a TOML file")
+    if name in seen:
+        raise ValueError(f"preset {name!r} names itself among its overlays: {' -> '.join((*seen, name))}")
+    out: dict[str, Any] = {}
+    for base in raw.pop("overlays", []):
+        out = _merge(out, _overlay(base, table, (*seen, name)))
+    return _merge(out, raw)
 
 
-def _nested(raw: dict[str, Any]) -> dict[str, Any]:
-    """asdict() output back into from_dict's input: lists for tuples are fine, nested dicts stay dicts."""
-    return json.loads(json.dumps(raw))
+def resolve(config: str = "mocapvel", preset: str = "default", overrides: dict[str, Any] | None = None) -> dict:
+    """The training config as a plain tree: the typed defaults, the drone configuration's overlay, each of the
+    comma-separated `preset` names (or TOML files) left to right, then `overrides`."""
+    tables = presets()
+    if config not in tables["configurations"]:
+        raise ValueError(f"configuration {config!r}: one of {sorted(tables['configurations'])}")
+    raw = _merge(dataclasses.asdict(TrainConfig()), tables["configurations"][config])
+    for name in filter(None, preset.split(",")):
+        raw = _merge(raw, _overlay(name.strip(), tables["presets"]))
+    return json.loads(json.dumps(_merge(raw, overrides or {})))  # tuples as lists, as a TOML file has them
+
+
+def load_config(config: str = "mocapvel", preset: str = "default", overrides: dict[str, Any] | None = None
+                ) -> TrainConfig:  # fmt: skip
+    """The typed training config of `resolve`; an unknown key anywhere is an error that names it."""
+    return from_dict(TrainConfig, resolve(config, preset, overrides), f"--config {config} --preset {preset}")
+
+
+def parse_set(items: list[str]) -> dict[str, Any]:
+    """`--set agent.horizon=10 data.window=60` as nested overrides; each value is read as TOML (a bare word that
+    is not TOML is a string)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. agent.horizon=10")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        *parents, leaf = key.split(".")
+        node = out
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
 
 
 class TrainingDiverged(RuntimeError):
@@ -297,8 +248,7 @@ def train(
 
     if not yaw_enabled:
         # The drone holds yaw at centre when yaw actuation is disabled (CommandShaper), so the imagined flights
-        # must too. A policy free to command yaw there held it steady (-0.75 at one goal), exploiting what the
-        # model made of the PID's yaw commands, which it had seen flown as nothing.
+        # must too: else the policy exploits what the model made of yaw commands it only saw flown as nothing.
         policy.scale[CHANNELS.index("yaw")] = 0.0
 
     def save(iteration: int) -> str:
