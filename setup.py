@@ -2,7 +2,8 @@
 
 from setuptools import Extension, setup
 
-# Bit-for-bit the arithmetic of the Python they replaced: no fused multiply-add, no fast-math.
+# Double arithmetic in source order, no fused multiply-add, no fast-math: a seeded flight repeats to the bit
+# (tests/test_fc_flight.py, tests/test_imu_icm20602.py and tests/test_fc_core.py pin what the two compute).
 FLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math"]
 
 setup(

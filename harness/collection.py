@@ -3,9 +3,8 @@ starts towards random goals, one Episode file each (learner/onboard/episode.py).
 already in the folder's index are kept and not flown again.
 
 The PID explorer chases its own random targets. A learnt controller is given its goals: one an episode, or
-with `goal_seconds` a new one every few seconds (GoalSchedule), as someone moving the marker would. One goal
-an episode left the data thin near the corners the scenarios fly to: of the Mocap yaw-disabled pipeline's
-25,000 steps, 43 lay within 0.3 m of the goal (-1.0, -0.8, 1.3), and no learnt-controller goal at its height.
+with `goal_seconds` a new one every few seconds (GoalSchedule), as someone moving the marker would. Goals that
+move put more of the data near the corners and heights the scenarios fly to (docs/experiments/moving-goals.md).
 """
 
 from __future__ import annotations
@@ -48,9 +47,8 @@ class GoalSchedule:
     """Goals that change during a flight (learner.onboard.loop's Goal, a function of the seconds flown): the drone
     then flies between goals from the air as well as lifting off to the first, and hovers at more of them. A
     goal is at one of the scenarios' hover heights, above a marker on the floor or on the box, and faces the
-    scenarios' fixed goal yaw, 0. With yaw active, random goal yaws were another task: the Mocap yaw-active
-    round-0 controller, trained on goals at yaw 0 from random start yaws, spent the last 5 s of its episodes
-    a median 77 deg off random goal yaws (8 deg off yaw 0)."""
+    scenarios' fixed goal yaw, 0: the scenarios fly only that yaw, and random goal yaws would be data for
+    another task (docs/experiments/moving-goals.md)."""
 
     change_s: np.ndarray  # (K,) when each goal begins; the first at 0
     goals: np.ndarray  # (K, 7)

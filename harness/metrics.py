@@ -1,6 +1,6 @@
 """Judging a flight: success, time to success and final error, from a trajectory sampled at the 72 ms steps.
 
-Pure functions of (t, position, yaw) against a goal, so that the rules can be checked by hand (tests/test_metrics.py).
+Pure functions of (t, position, yaw) against a goal, so that the rules can be checked by hand (tests/test_scenarios.py).
 A sample counts as inside when its position error is at most the radius (and, with yaw, its wrapped yaw
 error at most the angle). Success is the first run of inside samples that spans success_hold_s; its start
 is the time to success. The final error is the mean over the samples in the final_error_s after the run.

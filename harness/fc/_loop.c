@@ -4,9 +4,10 @@
  *
  * Why C: this runs 2000 times per simulated second, and as Python it cost three times the JSBSim step.
  * betaflight.py owns everything else (scheduler, SPI reads, RX, arming, failsafe, MSP) and documents the
- * behaviour; this file only computes. Arithmetic is double precision in the order the Python original
- * evaluated it (build with -ffp-contract=off), and rounding is round-half-even as Python's round(), so a
- * flight is bit-identical to the pure-Python version this replaced.
+ * behaviour; this file only computes. Arithmetic is double precision in source order (built with
+ * -ffp-contract=off, see setup.py), and rounding is round-half-even as Python's round(), so a seeded flight
+ * repeats to the bit. tests/test_fc_flight.py pins what it computes (hover, angle step, yaw rate, failsafe,
+ * the same flight twice to the bit), tests/test_fc_core.py its input checks and rates.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

@@ -62,7 +62,7 @@ ARM_DELAY_MS = 500
 UART_RX_BUFFER_SIZE = 256
 BATTERY_TASK_DIVIDER = 40  # 50 Hz
 # QUAD X, props in: {throttle, roll, pitch, yaw} for M1 rear right, M2 front right, M3 rear left, M4 front left.
-# _loop.c (pid_and_mix) writes these rows out by hand; a test checks it against this table.
+# _loop.c (pid_and_mix) writes these rows out by hand; tests/test_fc_flight.py checks them against this table.
 MIXER_QUADX = ((1.0, -1.0, 1.0, -1.0), (1.0, -1.0, -1.0, 1.0), (1.0, 1.0, 1.0, 1.0), (1.0, 1.0, -1.0, -1.0))
 
 # Failsafe phases (flight/failsafe.h).
@@ -207,7 +207,7 @@ class FlightController:
         )
 
         # The 2 kHz hot path (gyro and acc filters, attitude, setpoints, PID with 3.5's gain scaling, mixer) is
-        # compiled: _loop.c. Its state is read through the attributes declared on the class below.
+        # compiled: _loop.c. Its state is read through the _OnCore attributes declared at the top of the class.
         pids = (c.pid_roll, c.pid_pitch, c.pid_yaw)
         self._core = Core(
             dt=dt,

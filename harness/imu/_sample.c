@@ -1,7 +1,9 @@
 /* The ICM-20602's sampling, compiled: truth -> scale error, bias, noise, DLPF, quantisation, saturation, into
  * the data registers. icm20602.py documents the model and owns the register file, its configuration and the
- * noise generator; this file only computes, in the order and double precision the Python original did (build
- * with -ffp-contract=off), so that a flight is bit-identical to it. Why C: it runs at 2 kHz beside the FC.
+ * noise generator; this file only computes, in double precision in source order (built with -ffp-contract=off,
+ * see setup.py), so a seeded chip repeats to the bit. tests/test_imu_icm20602.py pins what it computes (reads
+ * against the sim's truth within the noise, the same seed to the bit), tests/test_fc_core.py its input checks.
+ * Why C: it runs at 2 kHz beside the FC.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

@@ -1,8 +1,8 @@
 """VL53L1X register facts: the indexes the emulation acts on (named as ST's vl53l1_register_map.h names
 them), the power-on register image, the range-status codes and the timing-budget encoding.
 
-Sources: ../shared/reference/sensors.md and vl53l1-register-map.txt; where they and the real part differ
-the real part wins, and the difference is noted at the value.
+Sources: the project's VL53L1X reference notes and register map (kept outside the repository; docs/devices.md)
+and ST's ULD; where they and the real part differ the real part wins, and the difference is noted at the value.
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ NO_TARGET_RANGE_MM = 8191  # what the part reports in the range register with no
 # 0x0001..0x0024 are loaded from the part's NVM; values here are those of a typical calibrated part.
 # 0x002D..0x0087 are the tuned defaults that ST's ULD writes as its 91-byte default configuration; the
 # power-on register contents are not published, so the emulation boots with them, with one exception:
-# GPIO_HV_MUX__CTRL boots as 0x11 (active-low interrupt). sensors.md says 0x01, but drivers that never
+# GPIO_HV_MUX__CTRL boots as 0x11 (active-low interrupt). The reference notes say 0x01, but drivers that never
 # write that register (Pololu's VL53L1X library and its ports) test data ready as GPIO__TIO_HV_STATUS
 # bit0 == 0, which is right on the real part only if bit4 is set at power-on; the ULD's block then writes
 # 0x01 (active high), and both kinds of driver work as they do on the part.
@@ -90,9 +90,11 @@ _STATIC_DEFAULTS = bytes.fromhex(
     "00 20 0b 00 00 02 0a 21"  # 0x45..0x4C
     "00 00 05 00 00 00 00 c8"  # 0x4D..0x54
     "00 00 38 ff 01 00 08 00"  # 0x55..0x5C
-    "00 01 cc 0f 01 f1 0d 01"  # 0x5D..0x64: long mode, 100 ms budget
+    # 0x5D..0x64: long mode; timeout words A 0x01CC, B 0x01F1. Not a ULD table pair (its long 100 ms B is 0x01EA),
+    # so timing_budget_s decodes them as phase A + phase B + guard: about 85.7 ms.
+    "00 01 cc 0f 01 f1 0d 01"
     "68 00 80 08 b8 00 00 00"  # 0x65..0x6C
-    "00 0f 89 00 00 00 00 00"  # 0x6D..0x74: inter-measurement 0x00000F89
+    "00 0f 89 00 00 00 00 00"  # 0x6D..0x74: inter-measurement 0x00000F89, 100 ms (see RESULT__OSC_CALIBRATE_VAL)
     "00 00 01 0f 0d 0e 0e 00"  # 0x75..0x7C
     "00 02 c7 ff 9b 00 00 00"  # 0x7D..0x84: full 16x16 ROI
     "01 00 00"  # 0x85..0x87
@@ -100,7 +102,7 @@ _STATIC_DEFAULTS = bytes.fromhex(
 assert len(_STATIC_DEFAULTS) == 0x88 - 0x2D, len(_STATIC_DEFAULTS)
 _IDENTIFICATION_AND_STATUS = {
     RESULT__OSC_CALIBRATE_VAL: 0x00,
-    RESULT__OSC_CALIBRATE_VAL + 1: 0x25,  # 37 slow-oscillator ticks per ms: the ULD's 100 ms default, 0x0F89
+    RESULT__OSC_CALIBRATE_VAL + 1: 0x25,  # 37 ticks per ms: 0x0F89 = 100 ms x 37 x 1.075 (the ULD's scaling)
     FIRMWARE__SYSTEM_STATUS: 0x01,
     0x010F: 0xEA, 0x0110: 0xCC, 0x0111: 0x10,  # IDENTIFICATION__MODEL_ID, MODULE_TYPE, REVISION_ID
     0x0112: 0x00, 0x0113: 0x01,  # IDENTIFICATION__MODULE_ID

@@ -20,27 +20,24 @@ class AgentConfig:
     horizon: int = 10  # H, imagined steps (the paper: 3 to 10)
     gamma: float = 0.95
     batch: int = 128  # imagined rollouts per update; one batch serves the policy and the value (both 128)
-    policy_lr: float = 1e-3  # the paper: 1e-4 over days of GPU training; 1e-3 fits a CPU's hour
+    policy_lr: float = 1e-3  # the paper's 1e-4 assumes days of GPU training; a row here trains in a CPU's hour
     value_lr: float = 3e-4
     target_rate: float = 1e-3  # alpha_phi' of the target value network
-    # roll, pitch, yaw, throttle limits: the range the PID exploration flew (18 degrees of tilt is 0.82 of the
-    # 22-degree roll and pitch limit; its throttle stays within 0.4). Outside it the model has no data, and a
-    # policy allowed there learnt to exploit the model's guesses (full throttle that "flew sideways").
+    # roll, pitch, yaw, throttle limits: the range the PID exploration flies. Beyond it the model has no data,
+    # and a policy allowed there exploits the model's guesses (docs/experiments/stabilisers.md).
     action_scale: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 0.4)
     min_std: float = 1e-3
     # Distinct values per channel in an interval's 8 sub-actions, each held for 8 / knots of them (8: the
-    # paper's free sub-actions). The model learns from PID flights that hold one command per interval; with
-    # 8 free sub-actions the policy found +-0.8 patterns alternating every 9 ms, which the 54 ms command
-    # average turns into nothing while the model, never having seen them, predicted something. Saturated, the
-    # policy then had no gradient left and stopped steering.
+    # paper's free sub-actions). 1 because the model learns from PID flights that hold one command per
+    # interval, and cannot predict sub-interval patterns it never saw (docs/experiments/stabilisers.md).
     knots: int = 1
     # KL(pi || N(0, 1)) per action dimension, before the squashing, added to the actor loss with this weight
-    # (the reference code's 1/100). Without it the policy's means ran far into the tanh's flat tails: a
-    # bang-bang controller that oscillated about the goal, with no gradient left to learn a gentler one.
+    # (the reference code's 1/100): it keeps the policy's means out of the tanh's flat tails, where a
+    # bang-bang policy has no gradient left to become gentler (docs/experiments/stabilisers.md).
     prior_weight: float = 0.01
     # Share of the controller phase's imagined rollouts whose goal lies within data.near_goal_m of the start
-    # (the rest: uniform in the goal box). Uniform goals are mostly a metre away, where the squared-distance
-    # reward's gradients are the largest, and the last 30 cm then got too little of the actor's loss.
+    # (the rest: uniform in the goal box). Uniform goals are mostly far away, where the squared-distance
+    # reward's gradients dominate the actor's loss; near goals teach the settling (docs/experiments/harness-learner.md).
     near_goal_fraction: float = 0.0
 
 
@@ -90,6 +87,6 @@ class Value(nn.Module):
         self.net = mlp(state_dim + 2 * SUB_ACTIONS * len(CHANNELS) + goal_dim, 1, cfg.hidden)
 
     def forward(self, state: Tensor, committed: Tensor, goal: Tensor) -> Tensor:
-        """-softplus(.) <= 0, as a discounted sum of the paper's rewards is: an unconstrained critic drifted
-        positive in states no data visited, and the actor, whose objective ends in V, steered there."""
+        """-softplus(.) <= 0, as a discounted sum of the paper's rewards is: an unconstrained critic can drift
+        positive in states no data visits, and the actor, whose objective ends in V, would steer there."""
         return -F.softplus(self.net(torch.cat([state, committed.flatten(1), goal], -1)).squeeze(-1))

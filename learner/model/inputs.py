@@ -27,15 +27,13 @@ class DataConfig:
     goal_high: tuple[float, float, float] = (1.0, 1.0, 1.5)
     goal_scale: float = 2.0  # m; goal positions are divided by it before they enter a network
     reward_scale: float = 1.0  # rewards are multiplied by it to keep them O(1)
-    # 0 or 1: which recorded action drives z_t -> z_{t+1}; see the module docstring. 1, the paper's timing figure:
-    # an action flown in (t, t+1] shows in the velocity mostly at t+2 (the 54 ms command smoothing, the angle
-    # loop, the mocap's backward difference), and estimate_action_delay picks 1 on the harness's PID flights.
+    # 0 or 1: which recorded action drives z_t -> z_{t+1} (learner/training/windows.py). 1, the paper's timing
+    # figure: an action flown in (t, t+1] shows in the velocity mostly at t+2 (the 54 ms command smoothing, the
+    # angle loop, the mocap's backward difference); estimate_action_delay checks it against recorded flights.
     action_delay: int = 1
-    # The IMU attitude's yaw columns (MSP_ATTITUDE's heading, normalised over -180..180 deg). With yaw active
-    # they jump from one end to the other whenever the drone turns through 180 deg: 76 times in the 8330 steps
-    # of the Mocap yaw-active PID data, which alone would give the model a held-out 1-step error of some
-    # 0.0024 (the yaw-active Mocap models ended at 0.0026, the yaw-disabled at 0.0004). The mocap configurations
-    # see the yaw without the jump in the pose's rotation (6D), so their presets leave these columns out.
+    # The IMU attitude's yaw columns (MSP_ATTITUDE's heading, normalised over -180..180 deg), which jump from one
+    # end to the other whenever the drone turns through 180 deg. The mocap sees the yaw without the jump in the
+    # pose's 6D rotation, so a preset may leave these columns out (docs/experiments/imu-yaw.md).
     imu_yaw: bool = True
 
 

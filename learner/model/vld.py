@@ -1,7 +1,7 @@
 """Switching-linear variational latent dynamics: the paper's section "Variational Latent Dynamics".
 
-Generative model, per 72 ms step (u_t drives z_t -> z_{t+1}; see `learner.model.inputs` for which recorded action
-that is):
+Generative model, per 72 ms step (u_t drives z_t -> z_{t+1}; `DataConfig.action_delay` in learner.model.inputs
+says which recorded action that is):
     s_t ~ N(g(s_{t-1}, z_{t-1}, u_{t-1}))                      transition over s (Gaussian MLP)
     alpha_t = sigmoid(W s_t + b)                                mixing weights over m base matrices
     A_t = sum_i alpha_t^(i) A^(i), B_t and C_t the same way
@@ -12,10 +12,9 @@ that is):
 The reward head comes in two kinds (`reward_head`). "mlp", the paper's: an MLP from (z, a, goal) to r. And
 "readout": an MLP reads the mocap truth (position, velocity, yaw) out of sg(z), trained on the recorded
 truth, and r is the paper's formula (learner.model.reward) of that readout, the goal and the action. The paper's
-MLP had to learn a squared distance to goals relabelled anywhere in the cage: its error near the goal
-(0.017 on the training flights' states, the penalty of 13 cm) was as large as the reward differences that
-place the drone in the last 15 cm. The readout reads held-out positions to about 5 cm away from the walls
-(14 cm within 0.5 m of them, where the data is thin); its reward is exact for an exact readout.
+MLP must learn a squared distance to goals relabelled anywhere in the cage, and its error near the goal is as
+large as the reward differences that place the drone there; the readout's reward is exact for an exact
+readout (docs/experiments/harness-learner.md).
 With `relative_goal` the policy and the value also see the goal minus the read-out position and the
 read-out velocity, both in the drone's heading frame, where roll and pitch act (`goal_inputs`); with
 `relative_yaw` also the yaw error to the goal, as its cosine and sine.
@@ -241,8 +240,8 @@ class VLD(nn.Module):
 
     def reward_dist(self, z: Tensor, a: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
         """The "mlp" head's mean and variance of p(r | z, a, goal), (..., ). The paper's reward is a sum of
-        negative squares, so its mean is -softplus(.) <= 0: an unconstrained head extrapolated to positive
-        rewards in imagined states no flight had visited, and the policy learnt to chase them into the walls."""
+        negative squares, so its mean is -softplus(.) <= 0: an unconstrained head can extrapolate to positive
+        rewards in imagined states no flight visited, and the policy would chase them into the walls."""
         if self.cfg.reward_head != "mlp":
             raise ValueError(f"reward_head {self.cfg.reward_head!r} has no reward variance; use reward_mean")
         mean, var = self.reward(torch.cat([z, a, goal], dim=-1))

@@ -14,19 +14,20 @@ Betaflight's angle mode roughly holds in a hover). It runs on the CPU with state
 mean action unless `sample` is set (then seeded, so a run is reproducible).
 
 The goal trim (TrimConfig) is integral action around the policy, and not the paper's: the policy is a
-static map from state and goal to action, so the few centimetres by which its model is wrong show as a steady
-offset at the goal, which it has no state to integrate away. Near the goal, while the drone hovers nearly still,
-the trim integrates the offset between a position and the goal, and moves the goal the policy is given against
-it. The position is measured where the configuration can: the mocap position, or for the LiDAR rows the one
-that the ToF ranges fix in the room's walls (learner.onboard.tof_position); else the filter's readout. It holds while
-the position is missing or frozen. `source = "off"` flies the policy alone, as the paper did.
+static map from state and goal to action, so where its model is a little wrong it settles a little off the
+goal, with no state to integrate that away. Near the goal, while the drone hovers nearly still, the trim
+integrates the offset between a position and the goal, and moves the goal the policy is given against it. The
+position is measured where the configuration can: the mocap position, or for the LiDAR rows the one that the
+ToF ranges fix in the room's walls (learner.onboard.tof_position); else the filter's readout. It holds while
+the position is missing or frozen. `source = "off"` flies the policy alone, as the paper did
+(docs/experiments/goal-trim.md).
 
 The relative goal (a model with vld `relative_goal`): the policy sees the goal minus the drone's position,
-and its velocity, in its heading frame. Imagination trained it on the readout's position, which is there the
-truth; in flight the readout is an estimate, and in the Mocap configurations, which observe no velocity, it
-read the position 15 to 42 cm off at the corner goals, and the drone held the read-out position at the goal.
+and its velocity, in its heading frame. Imagination trains it on the readout's position, which is there the
+truth; in flight the readout is an estimate, worst in the Mocap configurations, which observe no velocity.
 Where the configuration measures the position, the relative goal takes it from the mocap
-(`relative_position`), and the velocity and heading still from the readout.
+(`relative_position`), and the velocity and heading still from the readout
+(docs/experiments/relative-position.md).
 """
 
 from __future__ import annotations
@@ -65,10 +66,8 @@ class Controller(Protocol):
 
 TRIM_SOURCES = ("auto", "mocap", "tof", "readout", "off")
 RELATIVE_POSITIONS = ("auto", "mocap", "readout")
-# The speed gate per trim source. The LiDAR rows' policies wander about the goal faster than the Mocap rows' (the
-# median true speed over a flight's last 4 s, four drawn pairs: 0.09 to 0.17 m/s against 0.04 to 0.10; the ToF
-# fix's speed follows the truth's), so at 0.1 m/s their trim held for most of the hold and had not taken
-# the offset when the final error was measured.
+# The speed gate per trim source. The LiDAR rows' policies wander about the goal faster than the Mocap rows', so
+# the ToF fix's gate is wider, or their trim would hold through most of the hover (docs/experiments/goal-trim.md).
 STILL_MPS = {"mocap": 0.1, "readout": 0.1, "tof": 0.2, "off": 0.0}
 
 

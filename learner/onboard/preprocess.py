@@ -98,7 +98,7 @@ def yaw_of(q: np.ndarray) -> np.ndarray:
 def yaw_of_one(w: float, x: float, y: float, z: float) -> float:
     """yaw_of for one quaternion, bit for bit, at a fifteenth of its cost: the loop asks it of every mocap
     sample. The same operations in the same order on Python floats; np.arctan2 and not math.atan2, which
-    differs from it in the last bit (in about 7% of a sample of 300,000 random quaternions)."""
+    differs from it in the last bit for some inputs (tests/test_fast_paths.py checks the two agree)."""
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if not norm > 0:
         return 0.0  # a stream that never delivered: level, as _unit_components reads it

@@ -36,10 +36,11 @@ def imagine(
     goal: Tensor,
     horizon: int,
     action_delay: int,
-) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """Roll the policy out in the model for `horizon` steps from (z, s) with committed (a_{t-1}, a_t).
-    Returns rewards (H, B), the final state (z, s and the committed actions) and the mean KL of the policy's
-    pre-squash Gaussians from N(0, 1) over the rollout."""
+    Returns (rewards (H, B), z (B, Z), s (B, S), committed (B, 2, 8, 4), kl ()): the rewards, the final state
+    and its committed actions, and the mean KL of the policy's pre-squash Gaussians from N(0, 1) over the
+    rollout."""
     rewards, kl = [], 0.0
     flt: Filter = model.filter
     for _ in range(horizon):

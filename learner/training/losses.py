@@ -23,7 +23,7 @@ class LossWeights:
     reward: float = 1.0
     base_l1: float = 1e-3  # L1 on the base matrices A^(i), B^(i) (the reference code's value)
     free_nats: float = 0.0  # per step, for kl_z and kl_s each: a batch-mean KL below this is not penalised
-    nll_beta: float = 0.5  # beta-NLL weighting of the reconstruction (0: the plain Gaussian NLL); see below
+    nll_beta: float = 0.5  # beta-NLL weighting of the reconstruction (0: the plain Gaussian NLL); see beta_weights
 
 
 def kl_normal(mean_q: Tensor, var_q: Tensor, mean_p: Tensor, var_p: Tensor) -> Tensor:
@@ -39,17 +39,16 @@ def gaussian_nll(x: Tensor, mean: Tensor, var: Tensor) -> Tensor:
 def beta_weights(var: Tensor, beta: float) -> Tensor:
     """Per-dimension weights for the Gaussian NLL: stop-gradient(var)^beta, rescaled to a mean of 1
     (beta-NLL, Seitzer et al. 2022). With the plain NLL (beta 0) a dimension the decoder fits badly gets a
-    large variance, and with it a small weight 1/var in the gradient, so it stays badly fit: trained that
-    way, the model reconstructed velocity and attitude to a few percent but never learnt position at all
-    (its error stayed at the data's spread), and the policy had nothing to steer by."""
+    large variance, and with it a small weight 1/var in the gradient, so it stays badly fit; position, the
+    one the policy steers by, is such a dimension (docs/experiments/stabilisers.md)."""
     w = var.detach() ** beta
     return w / w.mean()
 
 
 def readout_loss(feat: Tensor, truth: Tensor) -> Tensor:
     """Squared error of the readout's features (`VLD.readout`) against the truth's, summed over them: (...,).
-    A plain squared error: the Gaussian NLL let the head shrink its variance on the training flights and read
-    held-out ones worse (6.4 against 5.1 cm near the centre, 19 against 14 cm within 0.5 m of the walls)."""
+    A plain squared error: a Gaussian NLL lets the head shrink its variance on the training flights, and it
+    then reads held-out flights worse."""
     return (feat - truth_features(truth)).pow(2).sum(-1)
 
 

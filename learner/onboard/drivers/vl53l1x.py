@@ -7,10 +7,11 @@ Bring-up (`TofRingDriver.boot`), as ST's Ultra Lite Driver (ULD) does it, for ma
 1. All XSHUT lines low: every part is off and forgets any address it was given.
 2. One part at a time: raise its XSHUT, wait for FIRMWARE__SYSTEM_STATUS bit0 (about 1.2 ms), move it from
    0x29 to its own address (`first_address + index`), and check IDENTIFICATION__MODEL_ID answers there.
-3. The ULD's SensorInit on every part at once (the wait is one ranging, 100 ms with the defaults, so doing
-   the 24 in turn would take 2.4 s): the 91-byte default configuration from PAD_I2C_HV__CONFIG on, one
-   ranging to run the VHV calibration, interrupt clear, stop, then VHV_CONFIG__TIMEOUT_MACROP_LOOP_BOUND =
-   0x09 and VHV_CONFIG__INIT = 0x00 so later starts reuse that calibration instead of redoing it.
+3. The ULD's SensorInit on every part at once (the wait is one ranging at the default configuration's
+   timing words, about 86 ms, so doing the 24 in turn would take about 2 s): the 91-byte default configuration
+   from PAD_I2C_HV__CONFIG on, one ranging to run the VHV calibration, interrupt clear, stop, then
+   VHV_CONFIG__TIMEOUT_MACROP_LOOP_BOUND = 0x09 and VHV_CONFIG__INIT = 0x00 so later starts reuse that
+   calibration instead of redoing it.
 4. Distance mode, timing budget and inter-measurement period. `start()` then starts timed ranging.
 
 The schedule. The paper reads all 24 every 72 ms, each ranging taking up to 50 ms. So every part ranges
@@ -91,9 +92,9 @@ DEFAULT_CONFIGURATION = bytes.fromhex(
     "00 20 0b 00 00 02 0a 21"  # 0x45: SYSTEM__INTERRUPT_CONFIG_GPIO (0x46) = 0x20, new sample ready
     "00 00 05 00 00 00 00 c8"  # 0x4D
     "00 00 38 ff 01 00 08 00"  # 0x55
-    "00 01 cc 0f 01 f1 0d 01"  # 0x5D: long mode, 100 ms budget
+    "00 01 cc 0f 01 f1 0d 01"  # 0x5D: long mode; timeouts A 0x01CC, B 0x01F1: 85.7 ms at the nominal oscillator
     "68 00 80 08 b8 00 00 00"  # 0x65
-    "00 0f 89 00 00 00 00 00"  # 0x6D
+    "00 0f 89 00 00 00 00 00"  # 0x6D: inter-measurement 0x0F89, 100 ms on a part with 37 ticks per ms
     "00 00 01 0f 0d 0e 0e 00"  # 0x75
     "00 02 c7 ff 9b 00 00 00"  # 0x7D: full 16x16 SPAD ROI, the 27 degree field of view
     "01 00 00"  # 0x85
@@ -124,7 +125,7 @@ RESULT_BYTES = RESULT__FINAL_CROSSTALK_CORRECTED_RANGE_MM_SD0 + 2 - RESULT__RANG
 
 MIN_PERIOD_MARGIN_MS = 4  # the inter-measurement period must exceed the timing budget by this much
 BOOT_TIMEOUT_S = 0.1  # the datasheet's boot is 1.2 ms
-FIRST_RANGING_TIMEOUT_S = 1.0  # the VHV ranging runs at the default configuration's 100 ms budget
+FIRST_RANGING_TIMEOUT_S = 1.0  # the VHV ranging runs at the default configuration's timing (under 100 ms)
 POLL_INTERVAL_S = 0.001
 XSHUT_OFF_S = 0.002  # every part held off this long before the first comes up, so none keeps an old address
 
