@@ -84,12 +84,12 @@ class Row:
 
     @property
     def variant(self) -> int:
-        """0: the default (trim auto, relative position auto); 1: trim off, measured position; 2: the policy
-        alone (no trim, the readout's position); 3: the PID."""
+        """0: the default (trim auto); 1: trim off, relative position auto (measured where there is a mocap);
+        2: the policy alone (trim off, --relative-position readout); 3: the PID."""
         if not self.learnt:
             return 3
         if self.meta["trim"] == "off":
-            return 2 if self.meta["position"] == "readout" else 1
+            return 2 if self.meta.get("relative_position", self.meta["position"]) == "readout" else 1
         return 0
 
     def sort_key(self) -> tuple:
@@ -256,8 +256,11 @@ def _position(row: Row) -> str:
     return {"measured": "measured (mocap)", "readout": "readout (filter)", "n/a": "n/a"}[row.meta["position"]]
 
 
-def _scenario_title(scen: dict) -> str:
-    return f"`{scen['path']}` (sha256 {scen['sha256'][:12]})"
+def _scenario_title(scen: dict, root: Path) -> str:
+    made = f", drawn by `{_cell(scen['made_by'])}`" if scen.get("made_by") else ""
+    path = root / scen["path"]
+    changed = "" if not path.is_file() or sha256(path) == scen["sha256"] else "; the file has changed since"
+    return f"`{scen['path']}` (sha256 {scen['sha256'][:12]}{made}{changed})"
 
 
 HEADER = [
@@ -276,9 +279,12 @@ HEADER = [
     "wall hits over all flights. *trim*: `auto` is the goal trim (integral action around the policy, not the "
     "paper's), on the position in brackets (the mocap's, or the one the ToF ranges fix); `off` flies without it. "
     "*position source*: where the learnt controller's relative goal takes the drone's position from: `measured`, "
-    "the mocap's measurement passed around the filter; `readout`, the filter's own state. A row with trim `off` and "
-    "position `readout` is the policy alone, the closest to the paper's method. The PID flies on the full mocap "
-    "state. *paper*: the paper's rate, time, position and orientation figures for that configuration.",
+    "the mocap's measurement passed around the filter; `readout`, the filter's own state. A row with trim `off` "
+    "flown with `--relative-position readout` is the policy alone, the closest to the paper's method (the LiDAR "
+    "configurations have no mocap, so there `--trim off` alone is the policy alone: the two fly the same flights, "
+    "and only the one row is kept). The PID flies "
+    "on the full mocap state. *paper*: the paper's rate, time, position and orientation figures for that "
+    "configuration.",
     "",
 ]
 
@@ -323,7 +329,7 @@ def render_results(rows: list[Row], root: Path) -> str:
         if path != seen_file:
             seen_file = path
             seeds = sorted({str(r.meta["seed"]) for r in rows if r.meta["scenarios"]["path"] == path})
-            lines += [f"## {_scenario_title(group[0].meta['scenarios'])}, seed {', '.join(seeds)}", ""]
+            lines += [f"## {_scenario_title(group[0].meta['scenarios'], root)}, seed {', '.join(seeds)}", ""]
         lines += [f"### {SETTING_NAMES.get(setting, setting)}", ""]
         lines += [*_table(group, names, setting), ""]
         odd = [r for r in group if r.stats.disarmed or r.stats.errors]
