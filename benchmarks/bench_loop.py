@@ -42,8 +42,7 @@ def loop_rtf(config: str, seconds: float) -> float:
     world = World(WorldConfig(tof_enabled=cfg.uses_tof), Start(position_m=(0.3, -0.3, None)), seed=1)
     clock = LockstepClock(world)
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=cfg.uses_tof)
-    loop = OnboardLoop(devices, clock, cfg, controller=None)
-    loop.controller = make_controller("pid", loop.buffers, cfg.limits, seed=1)
+    loop = OnboardLoop(devices, clock, cfg, make_controller("pid", cfg.limits, seed=1))
     loop.boot()
     loop.arm()
     loop.fly(3.0, GOAL)  # take off

@@ -1,7 +1,8 @@
 """One flight in lockstep: the world, the onboard loop on the world's emulated endpoints, and a controller.
 
-The onboard side is built exactly as on the drone (learner.onboard.devices with every endpoint "emulated", the
-learner's own loop and drivers); only the clock and the endpoint objects come from the harness.
+The onboard side is built exactly as on the drone (learner.onboard.devices, by default with every endpoint
+"emulated", the learner's own loop and drivers); only the clock and the endpoint objects come from the harness.
+It is set up in one pass: the controller from the config, then the devices, then the loop around both.
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ from harness.sim import Start
 from harness.tof.model import mode_range_m, reach_m
 from harness.world import LockstepClock, World, WorldConfig
 from learner.onboard.controller import TrimConfig, make_controller
-from learner.onboard.devices import DeviceConfig, open_devices
+from learner.onboard.devices import DeviceConfig, layout_path, open_devices
 from learner.onboard.loop import HOVER_HEIGHT_M, FlightError, Goal, LoopConfig, OnboardLoop, StepRecord
 from learner.onboard.streams import StepWindow
+from learner.onboard.tof_layout import read_layout
 
 
 @dataclass
@@ -83,13 +85,16 @@ def fly(
     overrides: Overrides | None = None,
     faults: Sequence[FaultSpec] = (),
     failsafe_s: float = 0.0,
+    devices: DeviceConfig | None = None,
 ) -> Flight:
     """Boot, arm, fly `controller` for `seconds` towards `goal` (7,: the pose to hover at, or that pose by the
     seconds flown), then land under PID and disarm. The goal marker the mocap sees lies `marker`, by default
     HOVER_HEIGHT_M below the goal, and follows a goal that moves.
     `on_step` may return True to end the flight early; `on_world` is handed the world before the flight.
     `overrides` change the airframe for this flight; `faults` (harness/faults/) are seeded from `seed`. When
-    the onboard loop gives up (a FlightError), the world runs on for `failsafe_s` so the FC's failsafe acts."""
+    the onboard loop gives up (a FlightError), the world runs on for `failsafe_s` so the FC's failsafe acts.
+    `devices` (a device file, learner/onboard/devices.py) says which endpoints are real; by default every one
+    is the world's emulation."""
     wc = world_config or WorldConfig()
     wc = replace(wc, tof_enabled=loop_config.uses_tof)
     injector = Injector(faults, seed)
@@ -102,20 +107,18 @@ def fly(
     injector.install(world)
     if on_world is not None:
         on_world(world)
-    clock = LockstepClock(world)
-    devices = open_devices(DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
-    loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    ranging = (loop.tof.distance_mode, loop.tof.timing_budget_ms) if loop.tof is not None else None
-    trim = room_trim(loop_config.trim, wc, ranging)
-    loop.controller = injector.wrap_controller(
-        make_controller(controller, loop.buffers, loop_config.limits, seed, trim, loop.layout)
-    )
+    tof = (devices or DeviceConfig()).tof if loop_config.uses_tof else None
+    layout = read_layout(layout_path(tof.layout)) if tof is not None else None
+    trim = room_trim(loop_config.trim, wc, (tof.distance_mode, tof.timing_budget_ms) if tof is not None else None)
+    chosen = injector.wrap_controller(make_controller(controller, loop_config.limits, seed, trim, layout))
+    opened = open_devices(devices or DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
+    loop = OnboardLoop(opened, LockstepClock(world), loop_config, chosen)
     try:
         identity, records = loop.mission(seconds, goal, on_step=on_step, land=land)
     except FlightError:
         world.run_until(world.time_s + failsafe_s)
         raise
     finally:
-        devices.mocap.close()
+        opened.mocap.close()
         world.close()
     return Flight(world, loop, records, identity)

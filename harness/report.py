@@ -24,9 +24,11 @@ from harness.tof.model import Scene, TofModelConfig
 from learner.onboard.control import ControlLimits
 from learner.onboard.controller import TrimConfig, make_controller
 from learner.onboard.devices import layout_path
-from learner.onboard.preprocess import Preprocessor
-from learner.onboard.streams import STREAMS, StreamBuffer, assemble, config_streams
+from learner.onboard.drivers.mocap_receiver import MocapSample
+from learner.onboard.loop import LoopConfig, StepAssembly
+from learner.onboard.streams import config_streams
 from learner.onboard.tof_layout import read_layout
+from learner.timing import STEP_S, SUB_ACTIONS, SUB_STEP_S
 
 matplotlib.use("Agg")  # files only, no screen
 
@@ -85,7 +87,7 @@ def table(results: list[FlightResult], settings: list[str], configs: list[str]) 
 def error_over_time(results: list[FlightResult], settings: list[str], configs: list[str], path: Path, limit_s: float):
     fig, axes = plt.subplots(2, len(settings), figsize=(6 * len(settings), 6), squeeze=False, sharex=True)
     ends = [r.t_s[-1] for r in results if r.success and r.t_s]
-    grid = np.arange(0.0, max(ends, default=limit_s) + 0.072, 0.072)
+    grid = np.arange(0.0, max(ends, default=limit_s) + STEP_S, STEP_S)
     for col, setting in enumerate(settings):
         for config in configs:
             ok = [r for r in results if r.setting == setting and r.config == config and r.success]
@@ -130,29 +132,26 @@ def probe_commands(controller: str, config: str, goal: np.ndarray, xs: np.ndarra
     lidar = "lidar" in config_streams(config)
     for iy, y in enumerate(ys):
         for ix, x in enumerate(xs):
-            buffers = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
-            pre = Preprocessor(config, boresights if lidar else None)
+            streams = StepAssembly(LoopConfig(config=config), boresights if lidar else None)
             if lidar:
                 ranges = [scene.cast(np.array([x, y, z]) + rot @ m, (rot @ d)[None, :])[0][0]
                           for m, d in zip(mounts, boresights, strict=True)]  # fmt: skip
             # The policy's own map: a goal trim would integrate over the settling steps.
-            ctrl = make_controller(controller, buffers, ControlLimits(), seed=0, trim=TrimConfig(source="off"))
+            ctrl = make_controller(controller, ControlLimits(), seed=0, trim=TrimConfig(source="off"))
             ctrl.reset(goal)
-            committed = np.zeros((2, 8, 4))
+            committed = np.zeros((2, SUB_ACTIONS, 4))
             for k in range(steps):
-                for j in range(8):
-                    t = k * 0.072 + (j + 1) * 0.009
-                    buffers["mocap_pose"].push(t, [x, y, z, *q])
-                    buffers["mocap_velocity"].push(t, [0.0, 0.0, 0.0])
-                    buffers["compass"].push(t, [yaw])
-                    buffers["imu_attitude"].push(t, [0.0, 0.0, math.degrees(-yaw) % 360])
-                    buffers["imu_acc"].push(t, [0.0, 0.0, 1.0])
-                buffers["battery"].push(k * 0.072, [16.0])
+                for j in range(SUB_ACTIONS):
+                    t = k * STEP_S + (j + 1) * SUB_STEP_S
+                    streams.mocap(t, MocapSample(t, (x, y, z), q))
+                    streams.push("imu_attitude", t, [0.0, 0.0, math.degrees(-yaw) % 360])
+                    streams.push("imu_acc", t, [0.0, 0.0, 1.0])
+                streams.push("battery", k * STEP_S, [16.0])
                 if lidar:
-                    buffers["lidar"].push((k + 1) * 0.072, ranges)
-                buffers["goal"].push(k * 0.072, list(goal))
-                obs = pre(assemble(buffers, config, (k + 1) * 0.072))
-                act = ctrl.act(obs, committed, goal)
+                    streams.push("lidar", (k + 1) * STEP_S, ranges)
+                streams.marker(k * STEP_S, MocapSample(k * STEP_S, tuple(goal[:3]), tuple(goal[3:7])))
+                _, obs = streams.observe((k + 1) * STEP_S)
+                act = ctrl.act(obs, committed, goal, streams.measured())
                 committed = np.stack([committed[1], act])
             out[iy, ix] = act[:, :2].mean(axis=0)
     return out

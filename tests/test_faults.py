@@ -297,7 +297,7 @@ def test_a_late_cycle_lets_the_world_run_on_before_the_action():
         def reset(self, goal) -> None:
             pass
 
-        def act(self, obs, committed, goal):
+        def act(self, obs, committed, goal, measured=None):
             return t[0]
 
     clock = FlightClock(lambda: t[0])

@@ -78,8 +78,7 @@ def armed_loop(controller=None):
     Without a controller, the PID flies."""
     world = World(WorldConfig(tof_enabled=False), Start(position_m=(0.0, 0.0, None)))
     devices = open_devices(DeviceConfig(), world.endpoints(), tof=False)
-    loop = OnboardLoop(devices, LockstepClock(world), LoopConfig(), controller)
-    loop.controller = controller or PidController(loop.buffers)
+    loop = OnboardLoop(devices, LockstepClock(world), LoopConfig(), controller or PidController())
     loop.boot()
     loop.arm()
     try:
@@ -107,9 +106,9 @@ def test_pid_takes_off_and_holds_a_hover_within_10_cm_for_5_s(pid_flight):
 def test_link_budget_every_telemetry_request_is_answered(pid_flight):
     """Each 9 ms tick asks for the attitude and the IMU; at 115200 baud and 1000 Hz serial all answers come."""
     loop = pid_flight.loop
-    ticks = len(loop.raw["rc"])
-    assert len(loop.raw["imu_attitude"]) >= ticks - 2
-    assert len(loop.raw["imu_acc"]) >= ticks - 2
+    ticks = len(loop.streams.raw["rc"])
+    assert len(loop.streams.raw["imu_attitude"]) >= ticks - 2
+    assert len(loop.streams.raw["imu_acc"]) >= ticks - 2
     assert loop.msp.errors == []
 
 
@@ -122,7 +121,7 @@ class OneRollStep:
     def reset(self, goal):
         self.k = 0
 
-    def act(self, obs, committed, goal):
+    def act(self, obs, committed, goal, measured=None):
         out = np.zeros((8, 4))
         if self.k == self.n:
             out[:, 0] = 0.5
@@ -136,11 +135,11 @@ def test_alignment_an_action_chosen_at_t_is_flown_in_t_plus_1_and_seen_in_obs_t_
     rolls = [float(np.abs(r.actions[:, 0]).max()) for r in records]
     # Chosen at step 10, flown (recorded as actions[t]) at step 11 and nowhere else.
     assert [i for i, v in enumerate(rolls) if v > 0] == [11]
-    rc = np.stack(loop.raw["rc"])
+    rc = np.stack(loop.streams.raw["rc"])
     first_roll_us = rc[rc[:, 1] > 1500][0, 0]
     assert records[11].t_s <= first_roll_us < records[11].t_s + 0.009
     # The FC's attitude answers in obs[12] (the window (t11, t12]), not in obs[11].
-    roll_col = loop.pre.slices["imu_attitude"][0]
+    roll_col = loop.streams.pre.slices["imu_attitude"][0]
     obs_roll = [float(np.abs(r.obs[roll_col : roll_col + 24 : 3]).max()) for r in records]
     assert obs_roll[11] < 0.1 / 180 and obs_roll[12] > 0.8 / 180  # degrees, normalised by 180
 

@@ -128,7 +128,7 @@ def test_in_a_closed_loop_flight_the_observation_fixes_the_position(pid_lidar_fl
     the ranges' noise (5 mm per metre) and each part's offset (5 mm) stay."""
     flight = pid_lidar_flight
     locator = TofLocator(LAYOUT)
-    slices = flight.loop.pre.slices
+    slices = flight.loop.streams.pre.slices
     start = np.array([0.0, 0.0, 1.0])
     errors = []
     for r in flight.records:

@@ -52,7 +52,7 @@ def configs_of(args: argparse.Namespace) -> list[str]:
     """The drone configurations of --config, once the shared flight options have been checked."""
     try:  # a bad spec or file fails here, not in every flight
         trim = TrimConfig(source=args.trim, relative_position=args.relative_position)
-        make_controller(args.controller, {}, ControlLimits(), args.seed, trim, load_layout())
+        make_controller(args.controller, ControlLimits(), args.seed, trim, load_layout())
     except (ImportError, AttributeError) as e:
         raise ValueError(f"--controller {args.controller!r}: {e}") from e
     configs = comma_list(args.config, "--config")

@@ -35,13 +35,13 @@ class FaultyController:
             self._clock.t0 = self._clock.world_s
         self._controller.reset(goal)
 
-    def act(self, obs: np.ndarray, actions: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    def act(self, obs: np.ndarray, actions: np.ndarray, goal: np.ndarray, measured: Any = None) -> np.ndarray:
         t = self._clock()
         late = sum(f.spec.severity for f in self._faults
                    if f.active(t) and f.rng.random() < f.spec.param("probability"))  # fmt: skip
         if late > 0:
             self._run_until(self._clock.world_s + late)
-        return self._controller.act(obs, actions, goal)
+        return self._controller.act(obs, actions, goal, measured)
 
     def __getattr__(self, name: str):  # a learnt controller's extras (its model, its planner) stay reachable
         return getattr(self._controller, name)

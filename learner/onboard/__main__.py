@@ -22,9 +22,10 @@ from learner.config import from_toml
 from learner.onboard.clock import WallClock
 from learner.onboard.control import ControlLimits
 from learner.onboard.controller import TRIM_SOURCES, TrimConfig, make_controller
-from learner.onboard.devices import load_device_config, open_devices
+from learner.onboard.devices import layout_path, load_device_config, open_devices
 from learner.onboard.loop import HOVER_HEIGHT_M, FlightError, LoopConfig, OnboardLoop
 from learner.onboard.streams import CONFIGS
+from learner.onboard.tof_layout import read_layout
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,11 +46,11 @@ def main(argv: list[str] | None = None) -> int:
     trim = from_toml(TrimConfig, args.trim_config, "trim") if args.trim_config else TrimConfig()
     loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"),
                              trim=replace(trim, source=args.trim or trim.source))  # fmt: skip
-    devices = open_devices(load_device_config(args.devices), tof=loop_config.uses_tof)
-    clock = WallClock()
-    loop = OnboardLoop(devices, clock, loop_config, controller=None)
-    loop.controller = make_controller(args.controller, loop.buffers, loop_config.limits, args.seed, loop_config.trim,
-                                      loop.layout)  # fmt: skip
+    device_config = load_device_config(args.devices)
+    layout = read_layout(layout_path(device_config.tof.layout)) if loop_config.uses_tof else None
+    controller = make_controller(args.controller, loop_config.limits, args.seed, loop_config.trim, layout)
+    devices = open_devices(device_config, tof=loop_config.uses_tof)
+    loop = OnboardLoop(devices, WallClock(), loop_config, controller)
     goal = np.array([*args.goal[:2], args.goal[2] + HOVER_HEIGHT_M, 1.0, 0.0, 0.0, 0.0])
     try:
         identity, records = loop.mission(args.seconds, goal)

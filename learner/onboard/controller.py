@@ -47,6 +47,7 @@ from learner.model.vld import Filter, relative_goal
 from learner.onboard.control import ControlLimits
 from learner.onboard.pid import ExplorationConfig, PidController
 from learner.onboard.preprocess import mocap_position
+from learner.onboard.streams import Measured
 from learner.onboard.tof_layout import TofLayout
 from learner.onboard.tof_position import RoomConfig, TofLocator, observed
 from learner.timing import STEP_S, SUB_ACTIONS
@@ -58,9 +59,11 @@ class Controller(Protocol):
     def reset(self, goal: np.ndarray) -> None:
         """Start of an episode; goal (7,) = (x, y, z, qw, qx, qy, qz), cage frame."""
 
-    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """obs_step (D,): obs[t] as recorded; committed (2, 8, 4): (actions[t-1], actions[t]); goal (7,).
-        Returns actions[t+1], (8, 4) in [-1, 1], channels (roll, pitch, yaw, throttle)."""
+    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray, measured: Measured | None = None
+            ) -> np.ndarray:  # fmt: skip
+        """obs_step (D,): obs[t] as recorded; committed (2, 8, 4): (actions[t-1], actions[t]); goal (7,);
+        measured: the newest mocap sample, which only the PID flies on (a learnt controller sees what its
+        model observes). Returns actions[t+1], (8, 4) in [-1, 1], channels (roll, pitch, yaw, throttle)."""
         ...
 
 
@@ -160,7 +163,8 @@ class LearntController:
         self.last_measured: np.ndarray | None = None  # and the mocap or ToF columns it came from
 
     @torch.no_grad()
-    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray, measured: Measured | None = None
+            ) -> np.ndarray:  # fmt: skip
         obs_step, committed, goal = np.asarray(obs_step), np.asarray(committed), np.asarray(goal)
         if committed.shape != (2, SUB_ACTIONS, len(CHANNELS)) or goal.shape != (7,):
             raise ValueError(f"committed {committed.shape} must be (2, 8, 4) and goal {goal.shape} (7,)")
@@ -263,17 +267,16 @@ def load_controller(path: str | Path, sample: bool = False, seed: int = 0, trim:
                             trim, tof_layout)  # fmt: skip
 
 
-def make_controller(spec: str, buffers: dict, limits: ControlLimits, seed: int, trim: TrimConfig | None = None,
-                    tof_layout: TofLayout | None = None):  # fmt: skip
+def make_controller(spec: str, limits: ControlLimits, seed: int, trim: TrimConfig | None = None,
+                    tof_layout: TofLayout | None = None) -> Controller:  # fmt: skip
     """The controller for the loop's slot (learner.onboard.controller.Controller), from its spec:
     'pid' (fly to the goal), 'explore' (the PID chasing random targets), 'package.module:Class' (any class
     with the Controller methods, built without arguments) or the path of a learnt controller's checkpoint.
-    The PID reads the loop's stream `buffers`; every other controller sees only what the loop hands it.
     `trim`: a learnt controller's goal trim (learner.onboard.controller.TrimConfig; by default its defaults), which for
     the LiDAR configurations measures the position from the ToF ranges where `tof_layout` gives the mounts."""
     if spec in ("pid", "explore"):
         exploration = ExplorationConfig() if spec == "explore" else None
-        return PidController(buffers, limits=limits, explore=exploration, seed=seed)
+        return PidController(limits=limits, explore=exploration, seed=seed)
     if ":" in spec and not Path(spec).exists():
         module, _, name = spec.partition(":")
         return getattr(importlib.import_module(module), name)()

@@ -18,7 +18,9 @@ from typing import Any
 from learner.config import from_toml
 from learner.onboard.drivers.mocap_receiver import MocapReceiver
 from learner.onboard.drivers.msp_client import PySerialLink, SerialLink
+from learner.onboard.drivers.vl53l1x import DISTANCE_MODE, TIMING_BUDGET_MS, check_ranging
 from learner.paths import CONFIG_DIR, data_dir
+from learner.timing import STEP_MS
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,9 @@ class TofEndpoint:
     bus: str = "emulated"
     xshut_pins: tuple[int, ...] = ()
     layout: str = "flyhil_quad_tof.toml"
+    distance_mode: str = DISTANCE_MODE  # "short" or "long"
+    timing_budget_ms: int = TIMING_BUDGET_MS  # one of the driver's TIMING_BUDGETS for the mode
+    period_ms: int = STEP_MS  # inter-measurement period: one reading per model step
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,10 @@ class DeviceConfig:
     def __post_init__(self) -> None:
         if self.tof.bus != "emulated" and len(self.tof.xshut_pins) != 24:
             raise ValueError(f"tof.xshut_pins: 24 GPIO pins needed for a real bus, got {len(self.tof.xshut_pins)}")
+        try:
+            check_ranging(self.tof.distance_mode, self.tof.timing_budget_ms, self.tof.period_ms)
+        except ValueError as e:
+            raise ValueError(f"tof.{e}") from None
         for name, ep in (("fc.endpoint", self.fc.endpoint), ("mocap.endpoint", self.mocap.endpoint)):
             if ep.startswith(("tcp:", "udp:")):
                 _host_port(ep, name)
@@ -119,6 +128,7 @@ class Devices:
     xshut: Any = None
     sleep: Any = None
     tof_layout: Path | None = None
+    tof_ranging: TofEndpoint = field(default_factory=TofEndpoint)  # its distance mode, budget and period
 
 
 def open_fc(ep: FcEndpoint, emulated: EmulatedEndpoints | None) -> SerialLink:
@@ -158,6 +168,7 @@ def open_devices(cfg: DeviceConfig, emulated: EmulatedEndpoints | None = None, t
             devices.xshut = GpiozeroLines(cfg.tof.xshut_pins)
             devices.sleep = time.sleep
         devices.tof_layout = layout_path(cfg.tof.layout)
+        devices.tof_ranging = cfg.tof
     return devices
 
 

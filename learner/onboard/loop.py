@@ -32,6 +32,7 @@ from learner.onboard.clock import Clock
 from learner.onboard.control import CommandShaper, ControlLimits
 from learner.onboard.controller import Controller, TrimConfig
 from learner.onboard.devices import Devices
+from learner.onboard.drivers.mocap_receiver import MocapSample
 from learner.onboard.drivers.msp_client import (
     MspClient,
     decode_analog_volts,
@@ -41,7 +42,7 @@ from learner.onboard.drivers.msp_client import (
 )
 from learner.onboard.msp import commands as msp
 from learner.onboard.preprocess import BackwardDifference, Preprocessor, yaw_of_one
-from learner.onboard.streams import STREAMS, StepWindow, StreamBuffer, assemble, config_streams
+from learner.onboard.streams import STREAMS, Measured, StepWindow, StreamBuffer, assemble, config_streams
 from learner.onboard.tof_layout import read_layout
 from learner.timing import SUB_ACTIONS, SUB_STEP_S
 
@@ -98,6 +99,48 @@ class FlightError(RuntimeError):
     """The onboard loop could not go on (a dead link, a refusal to arm); the message names the device."""
 
 
+class StepAssembly:
+    """The loop's stream side: each sample filed into its stream buffer (and the raw log) as it arrives, and at a
+    step boundary the window assembled and preprocessed into obs[t]. The harness's figures feed it synthetic
+    samples through the same methods."""
+
+    def __init__(self, config: LoopConfig, directions: np.ndarray | None = None) -> None:
+        self.config = config.config
+        self.buffers = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
+        self.raw: dict[str, list[np.ndarray]] = {name: [] for name in STREAMS} | {"rc": []}
+        self.pre = Preprocessor(config.config, directions)
+        self._velocity = BackwardDifference(lag=config.velocity_lag)
+
+    def push(self, name: str, t: float, values) -> None:
+        values = np.asarray(values, dtype=np.float64)
+        self.buffers[name].push(t, values)
+        row = np.empty(values.size + 1)
+        row[0], row[1:] = t, values
+        self.raw[name].append(row)
+
+    def mocap(self, t: float, s: MocapSample) -> None:
+        """A drone pose filed at `t` on the drone's clock (the tracker's is another machine's); its velocity
+        from the tracker's capture times, which are exact between its frames."""
+        self.push("mocap_pose", t, [*s.position_m, *s.quaternion])
+        self.push("mocap_velocity", t, self._velocity(s.t_s, s.position_m))
+        self.push("compass", t, [yaw_of_one(*s.quaternion)])
+
+    def marker(self, t: float, s: MocapSample) -> None:
+        self.push("goal", t, [*s.position_m, *s.quaternion])
+
+    def observe(self, t: float) -> tuple[StepWindow, np.ndarray]:
+        """The window (t - 72 ms, t] of the configuration's streams, and obs[t] preprocessed from it."""
+        window = assemble(self.buffers, self.config, t)
+        return window, self.pre(window)
+
+    def measured(self) -> Measured | None:
+        """The newest mocap pose and velocity filed, or None before the first."""
+        pose, vel = self.buffers["mocap_pose"].latest(), self.buffers["mocap_velocity"].latest()
+        if pose is None or vel is None:
+            return None
+        return Measured(pose[0], pose[1], vel[1])
+
+
 class OnboardLoop:
     def __init__(self, devices: Devices, clock: Clock, config: LoopConfig, controller: Controller) -> None:
         self.devices = devices
@@ -105,33 +148,26 @@ class OnboardLoop:
         self.config = config
         self.controller = controller
         self.msp = MspClient(devices.fc)
-        self.buffers = {name: StreamBuffer(spec) for name, spec in STREAMS.items()}
-        self.raw: dict[str, list[np.ndarray]] = {name: [] for name in STREAMS} | {"rc": []}
         self.layout = layout = read_layout(devices.tof_layout) if devices.tof_layout is not None else None
         directions = np.array([m.direction for m in layout.sensors]) if layout is not None else None
-        self.pre = Preprocessor(config.config, directions)
+        self.streams = StepAssembly(config, directions)
         self.shaper = CommandShaper(config.limits)
-        self._velocity = BackwardDifference(lag=config.velocity_lag)
         self.tof = None
         if config.uses_tof:
             from learner.onboard.drivers.vl53l1x import TofRingDriver
 
             if devices.i2c is None or layout is None:
                 raise FlightError(f"configuration {config.config!r} needs the ToF ring, but no I2C bus was opened")
-            self.tof = TofRingDriver(devices.i2c, devices.xshut, layout, sleep=devices.sleep)
+            r = devices.tof_ranging
+            self.tof = TofRingDriver(devices.i2c, devices.xshut, layout, sleep=devices.sleep,
+                                     distance_mode=r.distance_mode, timing_budget_ms=r.timing_budget_ms,
+                                     period_ms=r.period_ms)  # fmt: skip
         self.armed = False
         self.arming_flags = 0
         self._last_reply_s = 0.0
         self._aux = AUX_LOW
 
     # -- device I/O ------------------------------------------------------------------------------------
-    def _push(self, name: str, t: float, values) -> None:
-        values = np.asarray(values, dtype=np.float64)
-        self.buffers[name].push(t, values)
-        row = np.empty(values.size + 1)
-        row[0], row[1:] = t, values
-        self.raw[name].append(row)
-
     def drain(self) -> None:
         """File every MSP reply and mocap packet that has arrived into its stream."""
         now = self.clock.now()
@@ -139,27 +175,23 @@ class OnboardLoop:
             self._last_reply_s = now
             if f.cmd == msp.MSP_ATTITUDE:
                 a = decode_attitude(f.payload)
-                self._push("imu_attitude", now, [a.roll_deg, a.pitch_deg, a.yaw_deg])
+                self.streams.push("imu_attitude", now, [a.roll_deg, a.pitch_deg, a.yaw_deg])
             elif f.cmd == msp.MSP_RAW_IMU:
-                self._push("imu_acc", now, decode_raw_imu(f.payload).acc_g)
+                self.streams.push("imu_acc", now, decode_raw_imu(f.payload).acc_g)
             elif f.cmd == msp.MSP_ANALOG:
-                self._push("battery", now, [decode_analog_volts(f.payload)])
+                self.streams.push("battery", now, [decode_analog_volts(f.payload)])
             elif f.cmd == msp.MSP_STATUS_EX:
                 status = decode_status_ex(f.payload)
                 self.armed, self.arming_flags = status.armed, status.arming_disable_flags
         drone, marker = self.devices.mocap.poll()
-        # Mocap samples are filed at their arrival on the drone's clock (the tracker's clock is another
-        # machine's); the velocity uses the tracker's capture times, which are exact between its frames.
         for s in drone:
-            self._push("mocap_pose", now, [*s.position_m, *s.quaternion])
-            self._push("mocap_velocity", now, self._velocity(s.t_s, s.position_m))
-            self._push("compass", now, [yaw_of_one(*s.quaternion)])
+            self.streams.mocap(now, s)
         for s in marker:
-            self._push("goal", now, [*s.position_m, *s.quaternion])
+            self.streams.marker(now, s)
 
     def send(self, rc_aetr: list[int], tick: int, extra: tuple[int, ...] = ()) -> None:
         channels = [*rc_aetr, self._aux, AUX_HIGH, 1500, 1500]  # AUX1 arm, AUX2 angle mode
-        self.raw["rc"].append(np.array([self.clock.now(), *channels], dtype=np.float64))
+        self.streams.raw["rc"].append(np.array([self.clock.now(), *channels], dtype=np.float64))
         frames = [(msp.MSP_SET_RAW_RC, self.msp.raw_rc_payload(channels)), (msp.MSP_ATTITUDE, b""),
                   (msp.MSP_RAW_IMU, b"")]  # fmt: skip
         if tick % BATTERY_EVERY == 0:
@@ -212,8 +244,8 @@ class OnboardLoop:
             self.send([1500, 1500, THROTTLE_OFF_US, 1500], tick, extra=(msp.MSP_STATUS_EX,))
 
     def _truth(self) -> tuple[np.ndarray, np.ndarray, float]:
-        pose = self.buffers["mocap_pose"].latest()
-        vel = self.buffers["mocap_velocity"].latest()
+        pose = self.streams.buffers["mocap_pose"].latest()
+        vel = self.streams.buffers["mocap_velocity"].latest()
         if pose is None:
             return np.full(3, np.nan), np.full(3, np.nan), float("nan")
         return pose[1][:3].copy(), (vel[1].copy() if vel else np.zeros(3)), yaw_of_one(*pose[1][3:].tolist())
@@ -226,7 +258,7 @@ class OnboardLoop:
         gives the goal at each step, as when the marker is moved during a flight. Returns one record per 72 ms
         step; `on_step` sees each and may return True to end the flight there."""
         goal_at = goal if callable(goal) else lambda _: goal
-        self.pre.reset()
+        self.streams.pre.reset()
         self.shaper.reset()
         self.controller.reset(goal_at(0.0))
         records: list[StepRecord] = []
@@ -242,9 +274,8 @@ class OnboardLoop:
             if tick % SUB_ACTIONS == 0:
                 goal = np.asarray(goal_at(t - t0))
                 if self.tof is not None:
-                    self._push("lidar", t, self.tof.poll().ranges_m)
-                window = assemble(self.buffers, self.config.config, t)
-                obs = self.pre(window)
+                    self.streams.push("lidar", t, self.tof.poll().ranges_m)
+                window, obs = self.streams.observe(t)
                 needed_stale = [s for s in window.stale if s != "battery"]
                 stale_run = stale_run + 1 if needed_stale else 0
                 stale_since = (stale_since or t) if needed_stale else None
@@ -260,7 +291,8 @@ class OnboardLoop:
                     if safe_mode == "land":
                         chosen[:, 3] = -1.0
                 else:
-                    chosen = np.asarray(self.controller.act(obs, np.stack([previous, flying]), goal), dtype=np.float64)
+                    committed = np.stack([previous, flying])
+                    chosen = np.asarray(self.controller.act(obs, committed, goal, self.streams.measured()), np.float64)
                     if chosen.shape != (SUB_ACTIONS, 4) or not np.all(np.isfinite(chosen)):
                         what = "NaN or inf" if chosen.size and not np.all(np.isfinite(chosen)) else "finite"
                         raise FlightError(f"the controller returned actions of shape {chosen.shape} ({what}) at "
@@ -292,8 +324,8 @@ class OnboardLoop:
         records = self.fly(seconds, goal, on_step=on_step)
         if land:
             flier = self.controller
-            lander = PidController(self.buffers, limits=self.config.limits)
-            lander.land()
+            lander = PidController(limits=self.config.limits)
+            lander.land(self.streams.measured())
             self.controller = lander
             self.fly(3.0, goal)
             self.disarm()

@@ -17,6 +17,8 @@ import numpy as np
 
 from learner.onboard.control import ANGLE_LIMIT_DEG, ControlLimits
 from learner.onboard.preprocess import yaw_of
+from learner.onboard.streams import Measured
+from learner.timing import STEP_S
 
 G = 9.80665
 
@@ -63,7 +65,7 @@ class Target:
 class CascadedPid:
     """Position, velocity and yaw loops around Betaflight's angle mode."""
 
-    def __init__(self, gains: PidGains | None = None, limits: ControlLimits | None = None, dt: float = 0.072):
+    def __init__(self, gains: PidGains | None = None, limits: ControlLimits | None = None, dt: float = STEP_S):
         self.gains = gains or PidGains()
         self.limits = limits or ControlLimits()
         self.dt = dt
@@ -141,22 +143,20 @@ class RandomTargets:
 class PidController:
     """The controller-slot face of the cascaded PID (learner.onboard.controller.Controller).
 
-    It reads position, velocity and yaw from the loop's mocap stream buffers rather than from obs[t], so it
-    flies in every drone configuration, as the paper's data collection did. With `explore` it chases
+    It flies on the newest mocap sample the loop hands it (`measured`) rather than on obs[t], so it flies in
+    every drone configuration, as the paper's data collection did. With `explore` it chases
     RandomTargets; otherwise it flies to the goal (the pose to hover at: position and yaw). Because what it
     chooses now is flown one interval later, it aims from the state predicted `lead_s` ahead.
     """
 
     def __init__(
         self,
-        buffers: dict,
         gains: PidGains | None = None,
         limits: ControlLimits | None = None,
         explore: ExplorationConfig | None = None,
         seed: int = 0,
         lead_s: float = 0.108,
     ) -> None:
-        self.buffers = buffers
         if explore is not None:
             gains = replace(
                 gains or PidGains(), max_speed_mps=explore.max_speed_mps, max_climb_mps=explore.max_climb_mps
@@ -173,11 +173,10 @@ class PidController:
         if self.explore is not None:
             self.targets = RandomTargets(self.explore, np.random.default_rng(self.seed))
 
-    def land(self) -> None:
+    def land(self, measured: Measured | None) -> None:
         """From now on, descend where the drone is (its last mocap position) and hold the yaw."""
-        pose = self.buffers["mocap_pose"].latest()
-        if pose is not None:
-            self.landing_at = pose[1].copy()
+        if measured is not None:
+            self.landing_at = measured.pose.copy()
 
     def target(self, t: float, goal: np.ndarray) -> Target:
         if self.landing_at is not None:
@@ -187,11 +186,10 @@ class PidController:
         g = np.asarray(goal, dtype=np.float64)
         return Target(g[:3].copy(), float(yaw_of(g[3:7])))
 
-    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        pose, vel = self.buffers["mocap_pose"].latest(), self.buffers["mocap_velocity"].latest()
-        if pose is None or vel is None:
+    def act(self, obs_step: np.ndarray, committed: np.ndarray, goal: np.ndarray, measured: Measured | None = None
+            ) -> np.ndarray:  # fmt: skip
+        if measured is None:
             return np.zeros((8, 4))
-        t, p = pose
-        v = vel[1]
-        action = self.pid(p[:3] + v * self.lead_s, v, float(yaw_of(p[3:7])), self.target(t, goal))
+        p, v = measured.pose, measured.velocity
+        action = self.pid(p[:3] + v * self.lead_s, v, float(yaw_of(p[3:7])), self.target(measured.t_s, goal))
         return np.tile(action, (8, 1))

@@ -45,14 +45,14 @@ def episode_from_flight(
     yaw = np.array([r.yaw for r in records], dtype=np.float32)
     actions = np.stack([r.actions for r in records]).astype(np.float32)
     r = reward(position, goal[:, :3], yaw, yaw_of(goal[:, 3:7]), velocity, actions, yaw_enabled)
-    raw = {k: np.stack(v) for k, v in loop.raw.items() if v}
+    raw = {k: np.stack(v) for k, v in loop.streams.raw.items() if v}
     return Episode(
         name=name,
         config=loop.config.config,
         seed=seed,
         t_s=np.array([rec.t_s for rec in records]) - records[0].t_s,
         obs=np.stack([rec.obs for rec in records]).astype(np.float32),
-        obs_slices=dict(loop.pre.slices),
+        obs_slices=dict(loop.streams.pre.slices),
         actions=actions,
         goal=goal,
         position=position,

@@ -17,6 +17,15 @@ from learner.timing import STEP_S
 
 
 @dataclass(frozen=True)
+class Measured:
+    """The newest mocap sample the loop has filed (cage frame): what the PID flies on, in every configuration."""
+
+    t_s: float  # when it was filed, on the drone's clock
+    pose: np.ndarray  # (7,) x, y, z, qw, qx, qy, qz
+    velocity: np.ndarray  # (3,) m/s, the backward difference
+
+
+@dataclass(frozen=True)
 class StreamSpec:
     name: str
     dims: int

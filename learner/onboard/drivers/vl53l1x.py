@@ -54,6 +54,7 @@ from smbus2 import i2c_msg
 
 from learner.onboard.gpio import OutputLines
 from learner.onboard.tof_layout import TofLayout
+from learner.timing import STEP_MS
 
 # Register indexes, as ST's vl53l1_register_map.h names them.
 I2C_SLAVE__DEVICE_ADDRESS = 0x0001
@@ -123,6 +124,10 @@ VALID_STATUS = 0
 NO_READING = -1  # the status of a part not read yet
 RESULT_BYTES = RESULT__FINAL_CROSSTALK_CORRECTED_RANGE_MM_SD0 + 2 - RESULT__RANGE_STATUS
 
+# The ring's ranging unless the device config says otherwise ([tof] in learner/configs/drone.toml): long mode
+# reaches across the cage, and 50 ms leaves the 72 ms step room for the bus.
+DISTANCE_MODE = "long"
+TIMING_BUDGET_MS = 50
 MIN_PERIOD_MARGIN_MS = 4  # the inter-measurement period must exceed the timing budget by this much
 BOOT_TIMEOUT_S = 0.1  # the datasheet's boot is 1.2 ms
 FIRST_RANGING_TIMEOUT_S = 1.0  # the VHV ranging runs at the default configuration's timing (under 100 ms)
@@ -293,6 +298,22 @@ class TofReadout:
     answering: np.ndarray  # bool: false for parts lost at boot or in flight
 
 
+def check_ranging(distance_mode: str, timing_budget_ms: int, period_ms: int) -> None:
+    """A ValueError naming the setting, unless the parts can range so."""
+    if distance_mode not in TIMING_BUDGETS:
+        raise ValueError(f"distance_mode={distance_mode!r}: expected one of {sorted(TIMING_BUDGETS)}")
+    if timing_budget_ms not in TIMING_BUDGETS[distance_mode]:
+        raise ValueError(
+            f"timing_budget_ms={timing_budget_ms} in {distance_mode} mode: expected one of "
+            f"{sorted(TIMING_BUDGETS[distance_mode])}"
+        )
+    if period_ms < timing_budget_ms + MIN_PERIOD_MARGIN_MS:
+        raise ValueError(
+            f"period_ms={period_ms} must be at least timing_budget_ms + {MIN_PERIOD_MARGIN_MS} = "
+            f"{timing_budget_ms + MIN_PERIOD_MARGIN_MS}"
+        )
+
+
 class TofRingDriver:
     """The layout's parts on one bus, each powered through its XSHUT line on `lines`.
 
@@ -307,23 +328,12 @@ class TofRingDriver:
         layout: TofLayout,
         sleep: Sleep,
         first_address: int = 0x30,
-        distance_mode: str = "long",
-        timing_budget_ms: int = 50,
-        period_ms: int = 72,
+        distance_mode: str = DISTANCE_MODE,
+        timing_budget_ms: int = TIMING_BUDGET_MS,
+        period_ms: int = STEP_MS,
     ) -> None:
         n = len(layout.sensors)
-        if distance_mode not in TIMING_BUDGETS:
-            raise ValueError(f"distance_mode={distance_mode!r}: expected one of {sorted(TIMING_BUDGETS)}")
-        if timing_budget_ms not in TIMING_BUDGETS[distance_mode]:
-            raise ValueError(
-                f"timing_budget_ms={timing_budget_ms} in {distance_mode} mode: expected one of "
-                f"{sorted(TIMING_BUDGETS[distance_mode])}"
-            )
-        if period_ms < timing_budget_ms + MIN_PERIOD_MARGIN_MS:
-            raise ValueError(
-                f"period_ms={period_ms} must be at least timing_budget_ms + {MIN_PERIOD_MARGIN_MS} = "
-                f"{timing_budget_ms + MIN_PERIOD_MARGIN_MS}"
-            )
+        check_ranging(distance_mode, timing_budget_ms, period_ms)
         last = first_address + n - 1
         # Each new part answers at 0x29 until it is moved: a moved part there would answer along with it.
         if first_address < 0x08 or last > 0x77 or first_address <= DEFAULT_ADDRESS <= last:
