@@ -26,9 +26,9 @@ import numpy as np
 from harness.collection import collect
 from harness.sim import Start
 from harness.world import LockstepClock, World, WorldConfig
-from learner.onboard.controller import make_controller
 from learner.onboard.devices import DeviceConfig, open_devices
 from learner.onboard.loop import LoopConfig, OnboardLoop
+from learner.onboard.slot import make_controller
 from learner.timing import STEP_S
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -1,4 +1,8 @@
-"""The `flyhil` command. Each subcommand lives in its own module under harness/commands/."""
+"""The `flyhil` command. Each subcommand lives in its own module under harness/commands/.
+
+The modules import only what their options need; the work (torch, JSBSim, the flights) is imported when a
+subcommand runs, so `flyhil --help` and every subcommand's `--help` answer at once.
+"""
 
 from __future__ import annotations
 
@@ -7,15 +11,20 @@ import importlib
 import sys
 
 # Modules under harness/commands/, each with add_parser(subparsers) that sets `func` on its parser.
-COMMANDS = ("hover", "fc", "mocap", "fly", "collect", "train", "evaluate", "robustness", "reproduce", "pairs", "results")
+COMMANDS = ("hover", "fc", "mocap", "fly", "collect", "train", "evaluate", "robustness", "reproduce", "pairs",
+            "results")  # fmt: skip
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(prog="flyhil", description=__doc__.split("\n\n")[0])
+    sub = top.add_subparsers(dest="command", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"harness.commands.{name}").add_parser(sub)
+    return top
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="flyhil", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    for name in COMMANDS:
-        importlib.import_module(f"harness.commands.{name}").add_parser(sub)
-    args = parser.parse_args(argv)
+    args = parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, ChildProcessError) as e:

@@ -23,6 +23,7 @@ from harness.processes import in_processes
 from harness.randomisation import RandomisationConfig, draw, nominal_inertia
 from harness.scenarios import MARKER_HEIGHTS_M
 from learner.onboard.control import ControlLimits
+from learner.onboard.devices import DeviceConfig
 from learner.onboard.episode import Episode, read_index, save_episode
 from learner.onboard.loop import HOVER_HEIGHT_M, LoopConfig
 from learner.onboard.recorder import episode_from_flight
@@ -82,6 +83,7 @@ class EpisodeJob:
     yaw_enabled: bool
     randomisation: RandomisationConfig | None
     goal_seconds: float = 0.0  # a learnt controller's mean hold per goal (GoalSchedule); 0: one goal
+    devices: DeviceConfig | None = None  # the endpoints that are real; None: all emulated
 
 
 def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
@@ -98,7 +100,7 @@ def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
     overrides = draw(job.randomisation, flight_seed, nominal_inertia()) if job.randomisation else None
     loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=job.yaw_enabled))
     flight = fly(job.controller, loop_config, start, goal, job.episode_seconds, seed=flight_seed, on_step=on_step,
-                 overrides=overrides)  # fmt: skip
+                 overrides=overrides, devices=job.devices)  # fmt: skip
     meta = {"controller": job.controller, "fc": flight.fc_identity, "episode": job.index}
     if overrides is not None:
         meta["overrides"] = {k: v for k, v in asdict(overrides).items() if v is not None}
@@ -117,12 +119,14 @@ def collect(
     randomisation: RandomisationConfig | None = None,
     workers: int = 1,
     goal_seconds: float = 0.0,
+    devices: DeviceConfig | None = None,
 ) -> CollectionSummary:
     """Fly and record `minutes` of `controller` into folder `out`; episode names are `<prefix>-e0000`....
     With `randomisation`, each episode's airframe is drawn from its ranges (recorded in the episode's meta).
     With `goal_seconds`, a controller other than the explorer gets a new goal about that often (GoalSchedule).
     With `workers` > 1 the episodes fly in that many processes, and come out the same as in one; this process
-    writes each one as it lands, so an interruption loses only the episodes in flight."""
+    writes each one as it lands, so an interruption loses only the episodes in flight. `devices`: a device file's
+    config, which endpoints are real."""
     if not (math.isfinite(minutes) and 0 < minutes <= 600):
         raise ValueError(f"minutes={minutes!r} must be in (0, 600]")
     if not 5 <= episode_seconds <= 600:
@@ -151,7 +155,7 @@ def collect(
             bar.update(steps_per_episode)
         else:
             jobs.append(EpisodeJob(name, i, config, controller, seed, prefix, episode_seconds, yaw_enabled,
-                                   randomisation, goal_seconds))  # fmt: skip
+                                   randomisation, goal_seconds, devices))  # fmt: skip
 
     def progress(record, window) -> None:  # returning nothing: the flight goes on
         bar.update(1)

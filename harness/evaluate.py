@@ -25,8 +25,9 @@ from harness.recording import FlightRecording
 from harness.scenarios import Scenario, load_scenario
 from harness.sim import Start
 from learner.onboard.control import ControlLimits
-from learner.onboard.controller import TrimConfig
+from learner.onboard.devices import load_device_config
 from learner.onboard.loop import LoopConfig
+from learner.onboard.slot import TrimConfig
 
 FAILSAFE_S = 1.5  # after the onboard loop gives up, long enough for Betaflight's failsafe to disarm
 
@@ -46,6 +47,7 @@ class Job:
     randomise: str | None = None  # a domain-randomisation TOML: the airframe is drawn per flight from the seed
     trim: str = "auto"  # a learnt controller's goal trim source (learner.onboard.controller.TrimConfig)
     relative_position: str = "auto"  # and where its relative goal takes the position from (the same)
+    devices: str | None = None  # a device file naming real endpoints; None: all emulated
 
 
 @dataclass
@@ -121,7 +123,8 @@ def run_job(job: Job) -> FlightResult:
         fly(job.controller, loop_config, Start(position_m=(*pair.start, None), rpy_rad=(0.0, 0.0, start_yaw)), goal,
             rules.time_limit_s, job.seed, on_step=on_step, land=False, marker=pair.marker,
             on_world=lambda world: state.__setitem__("world", world), faults=case.faults if case else (),
-            failsafe_s=FAILSAFE_S, overrides=overrides)  # fmt: skip
+            failsafe_s=FAILSAFE_S, overrides=overrides,
+            devices=load_device_config(job.devices) if job.devices else None)  # fmt: skip
     except Exception as e:  # a controller that raises fails its own flight, never the run
         result.error = f"{type(e).__name__}: {e}".splitlines()[0][:300]
         if not isinstance(e, (ValueError, RuntimeError, FloatingPointError)):  # a bug: say where

@@ -18,9 +18,9 @@ from harness.faults import FaultSpec, Injector
 from harness.sim import Start
 from harness.tof.model import mode_range_m, reach_m
 from harness.world import LockstepClock, World, WorldConfig
-from learner.onboard.controller import TrimConfig, make_controller
 from learner.onboard.devices import DeviceConfig, layout_path, open_devices
 from learner.onboard.loop import HOVER_HEIGHT_M, FlightError, Goal, LoopConfig, OnboardLoop, StepRecord
+from learner.onboard.slot import TrimConfig, make_controller
 from learner.onboard.streams import StepWindow
 from learner.onboard.tof_layout import read_layout
 

@@ -22,10 +22,10 @@ from harness.evaluate import FlightResult
 from harness.scenarios import Scenario
 from harness.tof.model import Scene, TofModelConfig
 from learner.onboard.control import ControlLimits
-from learner.onboard.controller import TrimConfig, make_controller
 from learner.onboard.devices import layout_path
 from learner.onboard.drivers.mocap_receiver import MocapSample
 from learner.onboard.loop import LoopConfig, StepAssembly
+from learner.onboard.slot import TrimConfig, make_controller
 from learner.onboard.streams import config_streams
 from learner.onboard.tof_layout import read_layout
 from learner.timing import STEP_S, SUB_ACTIONS, SUB_STEP_S

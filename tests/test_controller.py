@@ -12,8 +12,9 @@ from learner.model.agent import AgentConfig, Policy
 from learner.model.checkpoint import save_controller
 from learner.model.inputs import ACT_DIM, GOAL_DIM, DataConfig
 from learner.model.vld import TRUTH_FEATURES, Filter, VLDConfig, mlp, relative_goal_dim
-from learner.onboard.controller import Controller, LearntController, TrimConfig, load_controller
+from learner.onboard.controller import LearntController, load_controller
 from learner.onboard.preprocess import Preprocessor, mocap_position
+from learner.onboard.slot import Controller, TrimConfig
 from learner.onboard.streams import STREAMS, StreamBuffer, assemble
 from learner.timing import STEP_S
 from learner.training.synthetic import flight

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from harness.collection import GOAL_XY_M, GoalSchedule, collect
-from harness.commands.reproduce import best_round, publish
+from harness.pipeline import best_round, publish
 from learner.onboard.episode import load_folder, save_episode
 from learner.onboard.loop import HOVER_HEIGHT_M
 from learner.timing import STEP_S

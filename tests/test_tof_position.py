@@ -26,9 +26,10 @@ from learner.config import from_toml
 from learner.model.agent import AgentConfig, Policy
 from learner.model.inputs import ACT_DIM, GOAL_DIM
 from learner.model.vld import Filter
-from learner.onboard.controller import LearntController, TrimConfig
+from learner.onboard.controller import LearntController
 from learner.onboard.loop import LoopConfig
 from learner.onboard.preprocess import Preprocessor
+from learner.onboard.slot import TrimConfig
 from learner.onboard.streams import STREAMS, StreamBuffer, assemble
 from learner.onboard.tof_position import RoomConfig, TofLocator, body_to_room, observed
 from learner.timing import STEP_S

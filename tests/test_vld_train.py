@@ -15,6 +15,7 @@ from learner.model.inputs import DataConfig, goal_yaw
 from learner.model.reward import reward
 from learner.onboard.controller import load_controller
 from learner.onboard.episode import EpisodeError, save_episode
+from learner.training.presets import parse_set
 from learner.training.synthetic import flight, flights
 from learner.training.train import TrainingDiverged, load_config, train
 from learner.training.windows import Windows, split_episodes
@@ -227,14 +228,14 @@ def test_configs_are_typed_and_a_typo_is_an_error(tmp_path):
     with pytest.raises(ValueError, match=r"unknown key.*horizn"):
         load_config("mocapvel", f"default,{tmp_path / 'bad.toml'}")
     with pytest.raises(ValueError, match=r"unknown key.*horizn"):
-        load_config("mocapvel", overrides=train_mod.parse_set(["agent.horizn=5"]))
+        load_config("mocapvel", overrides=parse_set(["agent.horizn=5"]))
     with pytest.raises(ValueError, match="neither one of"):
         load_config("mocapvel", "nonsense")
     with pytest.raises(ValueError, match="configuration 'nonsense'"):
         load_config("nonsense")
     assert (
         load_config(
-            "mocapvel", overrides=train_mod.parse_set(["agent.horizon=7", "vld.init_encoder=rnn"])
+            "mocapvel", overrides=parse_set(["agent.horizon=7", "vld.init_encoder=rnn"])
         ).agent.horizon
         == 7
     )

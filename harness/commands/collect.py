@@ -7,8 +7,6 @@ import argparse
 import os
 from pathlib import Path
 
-from harness.collection import collect
-from harness.randomisation import load_randomisation
 from learner.onboard.streams import CONFIGS
 from learner.timing import STEP_S
 
@@ -25,16 +23,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--goal-seconds", type=float, default=0.0,
                    help="a learnt controller gets a new goal about this often (default 0: one an episode)")  # fmt: skip
     p.add_argument("--randomise", type=Path, help="domain randomisation TOML ([randomisation] ranges)")
+    p.add_argument("--devices", type=Path, metavar="TOML",
+                   help="a device file naming the real endpoints; by default every one is emulated")  # fmt: skip
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="processes flying episodes side by side (default: all cores); same data")  # fmt: skip
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from harness.collection import collect
+    from harness.randomisation import load_randomisation
+    from learner.onboard.devices import load_device_config
+
     randomisation = load_randomisation(args.randomise) if args.randomise else None
+    devices = load_device_config(args.devices) if args.devices else None
     summary = collect(args.out, args.config, args.minutes, args.controller, args.seed, args.episode_seconds,
                       args.yaw == "on", randomisation=randomisation, workers=args.workers,
-                      goal_seconds=args.goal_seconds)  # fmt: skip
+                      goal_seconds=args.goal_seconds, devices=devices)  # fmt: skip
     flown = summary.steps * STEP_S
     print(f"episodes written   {summary.written} to {args.out} ({summary.indexed} in its index)")
     print(f"flight recorded    {flown / 60:.2f} min, {summary.steps} steps of 72 ms")

@@ -10,15 +10,13 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from harness.evaluate import Job, plan, run_all
-from harness.randomisation import load_randomisation
-from harness.report import write_report
-from harness.scenarios import load_scenario
-from harness.tof.layout import load_layout
-from learner.onboard.control import ControlLimits
-from learner.onboard.controller import RELATIVE_POSITIONS, TRIM_SOURCES, TrimConfig, make_controller
+from learner.onboard.slot import RELATIVE_POSITIONS, TRIM_SOURCES
 from learner.onboard.streams import CONFIGS
+
+if TYPE_CHECKING:
+    from harness.evaluate import Job
 
 
 def add_flight_options(p: argparse.ArgumentParser) -> None:
@@ -33,10 +31,17 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pairs", type=int, help="fly only the first N pairs of each setting (a quick look)")
     p.add_argument("--randomise", type=Path, help="domain randomisation TOML: each flight's airframe drawn from it")
     p.add_argument("--trim", choices=TRIM_SOURCES, default="auto",
-                   help="a learnt controller's goal trim: 'off' flies its policy alone, as the paper did")  # fmt: skip
+                   help="a learnt controller's goal trim source; 'off': none (its relative goal still takes the "
+                        "measured position, see --relative-position)")  # fmt: skip
     p.add_argument("--relative-position", choices=RELATIVE_POSITIONS, default="auto",
                    help="where a learnt controller's relative goal takes the drone's position from: the mocap's "
                         "measurement (auto, where the configuration has one) or the filter's readout")  # fmt: skip
+    p.add_argument("--policy-alone", action="store_true",
+                   help="the paper's method: no goal trim and no measured position around the filter (the same "
+                        "as --trim off --relative-position readout)")  # fmt: skip
+    p.add_argument("--devices", type=Path, metavar="TOML",
+                   help="a device file (as learner/configs/drone.toml): which endpoints are real; by default "
+                        "every one is emulated")  # fmt: skip
 
 
 def comma_list(text: str, option: str) -> list[str]:
@@ -50,6 +55,17 @@ def comma_list(text: str, option: str) -> list[str]:
 
 def configs_of(args: argparse.Namespace) -> list[str]:
     """The drone configurations of --config, once the shared flight options have been checked."""
+    from harness.tof.layout import load_layout
+    from learner.onboard.control import ControlLimits
+    from learner.onboard.devices import load_device_config
+    from learner.onboard.slot import TrimConfig, make_controller
+
+    if args.policy_alone:
+        if (args.trim, args.relative_position) not in (("auto", "auto"), ("off", "readout")):
+            raise ValueError("--policy-alone sets --trim off and --relative-position readout: give neither")
+        args.trim, args.relative_position = "off", "readout"
+    if args.devices is not None:
+        load_device_config(args.devices)  # a bad device file fails here, not in every worker
     try:  # a bad spec or file fails here, not in every flight
         trim = TrimConfig(source=args.trim, relative_position=args.relative_position)
         make_controller(args.controller, ControlLimits(), args.seed, trim, load_layout())
@@ -65,17 +81,22 @@ def configs_of(args: argparse.Namespace) -> list[str]:
 
 
 def narrow(jobs: list[Job], args: argparse.Namespace) -> list[Job]:
-    """--pairs, --randomise, --trim and --relative-position applied to planned jobs."""
+    """--pairs, --randomise, --trim, --relative-position and --devices applied to planned jobs."""
+    from harness.randomisation import load_randomisation
+
     if args.pairs is not None:
         jobs = [j for j in jobs if j.pair < args.pairs]
     if args.randomise is not None:
         load_randomisation(args.randomise)  # a bad file fails here, not in every worker
         jobs = [replace(j, randomise=str(args.randomise)) for j in jobs]
-    return [replace(j, trim=args.trim, relative_position=args.relative_position) for j in jobs]
+    devices = str(args.devices) if args.devices is not None else None
+    return [replace(j, trim=args.trim, relative_position=args.relative_position, devices=devices) for j in jobs]
 
 
 def fly_and_report(jobs: list[Job], args: argparse.Namespace, write: Callable[[list, float], Path]) -> int:
     """Fly the jobs over --workers processes, then `write(results, wall_s)` the report, and say where it is."""
+    from harness.evaluate import run_all
+
     t0 = time.perf_counter()
     results = run_all(jobs, args.workers)
     wall = time.perf_counter() - t0
@@ -98,6 +119,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from harness.evaluate import plan
+    from harness.report import write_report
+    from harness.scenarios import load_scenario
+
     configs = configs_of(args)
     scenario = load_scenario(args.scenarios)
     if args.time_limit is not None:

@@ -4,35 +4,35 @@ from __future__ import annotations
 
 import argparse
 
-from harness.fc.board import Board
-from harness.fc.config import FcConfig
-from harness.fc.transport import PtyPort, TcpPort
-from harness.imu.icm20602 import Icm20602Config
-from harness.sim import Sim, SimConfig, Start
-from learner.config import from_toml
-
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fc", help="run the emulated flight controller with MSP on a pty or TCP", description=__doc__)
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--pty", action="store_true", help="serve MSP on a new pseudo-terminal (open it with pyserial)")
     where.add_argument("--tcp", type=int, metavar="PORT", help="serve MSP on 127.0.0.1:PORT (Betaflight SITL: 5761)")
-    p.add_argument("--config", help="TOML file with [fc] and/or [imu] tables")
+    p.add_argument("--fc-config", metavar="TOML", help="a file with [fc] and/or [imu] tables")
     p.add_argument("--seed", type=int, help="IMU noise and bias seed (overrides [imu] seed)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from harness.fc.board import Board
+    from harness.fc.config import FcConfig
+    from harness.fc.transport import PtyPort, TcpPort
+    from harness.imu.icm20602 import Icm20602Config
+    from harness.sim import Sim, SimConfig, Start
+    from learner.config import from_toml
+
     fc_config, imu_config = FcConfig(), Icm20602Config()
-    if args.config:
+    if args.fc_config:
         import tomllib
 
-        with open(args.config, "rb") as fh:
+        with open(args.fc_config, "rb") as fh:
             tables = tomllib.load(fh)
         if "fc" in tables:
-            fc_config = from_toml(FcConfig, args.config, "fc")
+            fc_config = from_toml(FcConfig, args.fc_config, "fc")
         if "imu" in tables:
-            imu_config = from_toml(Icm20602Config, args.config, "imu")
+            imu_config = from_toml(Icm20602Config, args.fc_config, "imu")
     if args.seed is not None:
         imu_config = Icm20602Config(**{**imu_config.__dict__, "seed": args.seed})
     port = PtyPort() if args.pty else TcpPort(args.tcp)

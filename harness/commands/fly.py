@@ -17,17 +17,16 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from harness.fc.transport import PtyPort
-from harness.flight import fly
-from harness.sim import Start
-from harness.world import World, WorldConfig
-from learner.onboard.control import ControlLimits
-from learner.onboard.controller import TRIM_SOURCES, TrimConfig
-from learner.onboard.loop import HOVER_HEIGHT_M, LoopConfig
+from learner.onboard.slot import TRIM_SOURCES
 from learner.onboard.streams import CONFIGS
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from harness.sim import Start
+    from learner.onboard.loop import LoopConfig
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -42,12 +41,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--trim", choices=TRIM_SOURCES, default="auto", help="a learnt controller's goal trim")
     p.add_argument("--realtime", action="store_true", help="onboard stack in its own process, wall-clock time")
+    p.add_argument("--devices", type=Path, metavar="TOML",
+                   help="a device file naming the real endpoints (lockstep); default: all emulated")  # fmt: skip
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from harness.flight import fly
+    from harness.sim import Start
+    from learner.onboard.control import ControlLimits
+    from learner.onboard.devices import load_device_config
+    from learner.onboard.loop import HOVER_HEIGHT_M, LoopConfig
+    from learner.onboard.slot import TrimConfig
+
     if not (math.isfinite(args.seconds) and 0 < args.seconds <= 3600):
         raise ValueError(f"--seconds {args.seconds!r} must be in (0, 3600]")
+    if args.devices is not None and args.realtime:
+        raise ValueError("--devices is for lockstep flights: --realtime writes the onboard process's own device file")
+    devices = load_device_config(args.devices) if args.devices is not None else None
     loop_config = LoopConfig(config=args.config, limits=ControlLimits(yaw_enabled=args.yaw == "on"),
                              trim=TrimConfig(source=args.trim))  # fmt: skip
     start = Start(position_m=(*args.start, None))
@@ -61,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         final = np.array(summary["final_position_m"])
         steps, fc = summary["steps"], summary["fc"]
     else:
-        flight = fly(args.controller, loop_config, start, goal, args.seconds, args.seed)
+        flight = fly(args.controller, loop_config, start, goal, args.seconds, args.seed, devices=devices)
         final, steps, fc = flight.records[-1].position, len(flight.records), flight.fc_identity
     wall = time.perf_counter() - t0
     target = goal[:3]
@@ -75,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def fly_realtime(args: argparse.Namespace, loop_config: LoopConfig, start: Start, goal: np.ndarray) -> dict:
+    from harness.fc.transport import PtyPort
+    from harness.world import World, WorldConfig
+
     if loop_config.uses_tof:
         raise ValueError(f"--realtime flies configurations without LiDAR; {args.config!r} needs the I2C bus")
     pty = PtyPort()

@@ -7,11 +7,6 @@ import math
 import random
 import time
 
-from tqdm import tqdm
-
-from harness.airframe import Overrides
-from harness.sim import Sim, SimConfig, Start, trim_hover_command
-
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("hover", help="open-loop hover at the trimmed hover command", description=__doc__)
@@ -20,11 +15,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "Z"), help="start position, cage frame, m")
     p.add_argument("--yaw-deg", type=float, help="start yaw (default: drawn from the seed)")
     p.add_argument("--soc", type=float, default=1.0, help="battery state of charge at the start, 0..1")
-    p.add_argument("--dt", type=float, default=SimConfig.dt_s, help="physics step, s (default 0.0005)")
+    p.add_argument("--dt", type=float, help="physics step, s (default: the sim's, SimConfig.dt_s)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from harness.airframe import Overrides
+    from harness.sim import Sim, SimConfig, Start, trim_hover_command
+
     if not (math.isfinite(args.seconds) and 0 < args.seconds <= 3600):
         raise ValueError(f"--seconds {args.seconds!r} must be in (0, 3600]")
     rng = random.Random(args.seed)
@@ -32,11 +32,12 @@ def run(args: argparse.Namespace) -> int:
     x, y, z = args.start or (rng.uniform(-0.8, 0.8), rng.uniform(-0.8, 0.8), rng.uniform(0.8, 1.2))
     yaw = math.radians(args.yaw_deg) if args.yaw_deg is not None else rng.uniform(-math.pi, math.pi)
     overrides = Overrides(soc=args.soc)
-    sim = Sim(SimConfig(dt_s=args.dt))
+    dt = args.dt or SimConfig.dt_s
+    sim = Sim(SimConfig(dt_s=dt))
     cmd = trim_hover_command(sim, overrides)
     start = Start(position_m=(x, y, z), rpy_rad=(0.0, 0.0, yaw), rotor_speed_rad_s=sim.hover_rotor_speed(overrides))
     sim.reset(start, overrides)
-    steps = round(args.seconds / args.dt)
+    steps = round(args.seconds / dt)
     u = (cmd, cmd, cmd, cmd)
     t0 = time.perf_counter()
     with tqdm(total=steps, desc="hover", unit="step", unit_scale=True, leave=False) as bar:

@@ -11,8 +11,7 @@ import argparse
 import math
 import time
 
-from harness.mocap import MocapConfig, MocapStream, UdpSender
-from harness.sim import Sim, Start, trim_hover_command
+from harness.mocap import MocapConfig
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -36,6 +35,9 @@ def parse_udp(text: str) -> tuple[str, int]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from harness.mocap import MocapStream, UdpSender
+    from harness.sim import Sim, Start, trim_hover_command
+
     host, port = parse_udp(args.udp)
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
         raise ValueError(f"--seconds {args.seconds!r} must be positive")

@@ -12,9 +12,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from harness.scenarios import load_scenario, random_pairs
-from learner.paths import atomic_write
-
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("pairs", help="draw random start/goal pairs into a scenario file", description=__doc__,
@@ -27,6 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from harness.scenarios import load_scenario, random_pairs
+    from learner.paths import atomic_write
+
     text = random_pairs(load_scenario(args.like), args.count, args.seed)
     atomic_write(args.out, lambda fh: fh.write(text.encode()))
     scenario = load_scenario(args.out)  # what was written is a valid scenario file

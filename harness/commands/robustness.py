@@ -13,7 +13,6 @@ from harness.commands.evaluate import (
     fly_and_report,
     narrow,
 )
-from harness.robustness import fault_jobs, write_robustness
 from learner.paths import data_dir
 
 
@@ -42,6 +41,8 @@ def fault_files(groups: list[str] | None) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from harness.robustness import fault_jobs, write_robustness
+
     configs = configs_of(args)
     files = fault_files(args.faults)
     settings = comma_list(args.setting, "--setting")

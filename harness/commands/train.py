@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from learner.onboard.streams import CONFIGS
-from learner.training.train import TrainingDiverged, load_config, parse_set, presets, train
+from learner.training.presets import parse_set, presets
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -32,6 +32,8 @@ def add_preset_options(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from learner.training.train import TrainingDiverged, load_config, train
+
     given = {"iterations": args.iterations, "agent_iterations": args.agent_iterations, "seed": args.seed,
              "device": args.device}  # fmt: skip
     overrides = parse_set(args.set) | {k: v for k, v in given.items() if v is not None}

@@ -28,12 +28,15 @@ import socket
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from harness.sim import Pose, SimState
 from learner.onboard.frames import cage_to_ned, quat_mul
+
+if TYPE_CHECKING:
+    from harness.sim import Pose, SimState
 
 Quaternion = tuple[float, float, float, float]
 Vector = tuple[float, float, float]

@@ -21,9 +21,9 @@ import numpy as np
 from learner.config import from_toml
 from learner.onboard.clock import WallClock
 from learner.onboard.control import ControlLimits
-from learner.onboard.controller import TRIM_SOURCES, TrimConfig, make_controller
 from learner.onboard.devices import layout_path, load_device_config, open_devices
 from learner.onboard.loop import HOVER_HEIGHT_M, FlightError, LoopConfig, OnboardLoop
+from learner.onboard.slot import TRIM_SOURCES, TrimConfig, make_controller
 from learner.onboard.streams import CONFIGS
 from learner.onboard.tof_layout import read_layout
 

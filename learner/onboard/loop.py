@@ -30,7 +30,6 @@ import numpy as np
 
 from learner.onboard.clock import Clock
 from learner.onboard.control import CommandShaper, ControlLimits
-from learner.onboard.controller import Controller, TrimConfig
 from learner.onboard.devices import Devices
 from learner.onboard.drivers.mocap_receiver import MocapSample
 from learner.onboard.drivers.msp_client import (
@@ -42,6 +41,7 @@ from learner.onboard.drivers.msp_client import (
 )
 from learner.onboard.msp import commands as msp
 from learner.onboard.preprocess import BackwardDifference, Preprocessor, yaw_of_one
+from learner.onboard.slot import Controller, TrimConfig
 from learner.onboard.streams import STREAMS, Measured, StepWindow, StreamBuffer, assemble, config_streams
 from learner.onboard.tof_layout import read_layout
 from learner.timing import SUB_ACTIONS, SUB_STEP_S

@@ -23,7 +23,6 @@ import copy
 import dataclasses
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,11 +38,11 @@ from learner.model.inputs import ACT_DIM, CHANNELS, GOAL_DIM, DataConfig, goal_f
 from learner.model.reward import reward
 from learner.model.vld import VLD, VLDConfig, relative_goal_dim
 from learner.onboard.episode import load_folder
-from learner.paths import CONFIG_DIR
 from learner.timing import SUB_ACTIONS
 from learner.training.figures import column_index, plot_predictions
 from learner.training.imagination import actor_gradients, agent_losses, polyak
 from learner.training.losses import LossWeights, gaussian_nll, model_loss, prediction_errors, readout_loss
+from learner.training.presets import merge, overlay, presets
 from learner.training.windows import Windows, estimate_action_delay, split_episodes
 
 
@@ -76,75 +75,22 @@ class TrainConfig:
     loss: LossWeights = field(default_factory=LossWeights)
 
 
-PRESETS_FILE = CONFIG_DIR / "presets.toml"
-
-
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-def presets() -> dict[str, dict[str, Any]]:
-    """learner/configs/presets.toml: {"configurations": {name: overlay}, "presets": {name: overlay}}."""
-    with open(PRESETS_FILE, "rb") as fh:
-        return tomllib.load(fh)
-
-
-def _overlay(name: str, table: dict[str, dict[str, Any]], seen: tuple[str, ...] = ()) -> dict[str, Any]:
-    """A preset by name, or a TOML file, with the overlays it names applied first."""
-    if name in table:
-        raw = dict(table[name])
-    elif name.endswith(".toml") and Path(name).is_file():
-        with open(name, "rb") as fh:
-            raw = tomllib.load(fh)
-    else:
-        raise ValueError(f"preset {name!r}: neither one of {sorted(table)} nor a TOML file")
-    if name in seen:
-        raise ValueError(f"preset {name!r} names itself among its overlays: {' -> '.join((*seen, name))}")
-    out: dict[str, Any] = {}
-    for base in raw.pop("overlays", []):
-        out = _merge(out, _overlay(base, table, (*seen, name)))
-    return _merge(out, raw)
-
-
 def resolve(config: str = "mocapvel", preset: str = "default", overrides: dict[str, Any] | None = None) -> dict:
     """The training config as a plain tree: the typed defaults, the drone configuration's overlay, each of the
     comma-separated `preset` names (or TOML files) left to right, then `overrides`."""
     tables = presets()
     if config not in tables["configurations"]:
         raise ValueError(f"configuration {config!r}: one of {sorted(tables['configurations'])}")
-    raw = _merge(dataclasses.asdict(TrainConfig()), tables["configurations"][config])
+    raw = merge(dataclasses.asdict(TrainConfig()), tables["configurations"][config])
     for name in filter(None, preset.split(",")):
-        raw = _merge(raw, _overlay(name.strip(), tables["presets"]))
-    return json.loads(json.dumps(_merge(raw, overrides or {})))  # tuples as lists, as a TOML file has them
+        raw = merge(raw, overlay(name.strip(), tables["presets"]))
+    return json.loads(json.dumps(merge(raw, overrides or {})))  # tuples as lists, as a TOML file has them
 
 
 def load_config(config: str = "mocapvel", preset: str = "default", overrides: dict[str, Any] | None = None
                 ) -> TrainConfig:  # fmt: skip
     """The typed training config of `resolve`; an unknown key anywhere is an error that names it."""
     return from_dict(TrainConfig, resolve(config, preset, overrides), f"--config {config} --preset {preset}")
-
-
-def parse_set(items: list[str]) -> dict[str, Any]:
-    """`--set agent.horizon=10 data.window=60` as nested overrides; each value is read as TOML (a bare word that
-    is not TOML is a string)."""
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. agent.horizon=10")
-        try:
-            value = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text
-        *parents, leaf = key.split(".")
-        node = out
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return out
 
 
 class TrainingDiverged(RuntimeError):
