@@ -30,12 +30,8 @@ def test_results_md_is_current():
 
 
 def test_readme_block_is_current():
-    """So is the README's block between the results markers, where the README has them."""
-    if ROOT / "README.md" not in results.generate(ROOT):
-        pytest.skip("README.md has no results markers")
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    if f"{results.BEGIN}\n{results.END}" in text:
-        pytest.skip("README.md's results block is an empty placeholder: `flyhil results` has not filled it yet")
+    """So is the README's block between the results markers."""
+    assert ROOT / "README.md" in results.generate(ROOT), "README.md has lost its results markers"
     assert ROOT / "README.md" not in results.stale(ROOT), "README.md is stale: run `flyhil results` and commit it"
 
 
