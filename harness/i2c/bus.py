@@ -17,8 +17,13 @@ Drivers that wait with time.sleep() instead of polling do not move a determinist
 `realtime=True` and the clock never runs behind the wall clock (tests stay deterministic with the default).
 
 A missing device NACKs its address: an OSError with errno 121 (EREMOTEIO), what the Raspberry Pi's
-i2c-bcm2835 adapter returns. Two devices answering the same address both take writes, and their read bytes
-are AND-ed as on the open-drain wire. SMBus block reads (read_block_data, block_process_call) are emulated
+i2c-bcm2835 adapter returns. What Linux's i2c-dev refuses before anything reaches the wire is refused here
+with the same OSError(EINVAL): an SMBus call to an address above 0x7F (the I2C_SLAVE ioctl that smbus2 issues
+first takes 7-bit addresses only), and an `i2c_rdwr` of no messages, of more than I2C_RDWR_IOCTL_MAX_MSGS (42),
+or with a message over 8192 bytes (drivers/i2c/i2c-dev.c).
+
+Two devices answering the same address both take writes, and their read bytes are AND-ed as on the
+open-drain wire. SMBus block reads (read_block_data, block_process_call) are emulated
 as the SMBus spec defines them, although a Raspberry Pi's adapter refuses them.
 """
 
@@ -37,6 +42,8 @@ from smbus2 import i2c_msg
 
 I2C_M_RD = 0x0001
 SMBUS_BLOCK_MAX = 32
+I2C_RDWR_IOCTL_MAX_MSGS = 42  # include/uapi/linux/i2c-dev.h
+I2C_RDWR_MAX_MSG_LEN = 8192  # i2cdev_ioctl_rdwr's "sane amount"
 
 
 @dataclass(frozen=True)
@@ -82,6 +89,16 @@ class I2CDevice(Protocol):
 
 def _nack(addr: int) -> OSError:
     return OSError(errno.EREMOTEIO, f"{os.strerror(errno.EREMOTEIO)} (no ACK from 0x{addr:02x})")
+
+
+def _einval(why: str) -> OSError:
+    return OSError(errno.EINVAL, f"{os.strerror(errno.EINVAL)} ({why})")
+
+
+def _set_address(addr: int) -> None:
+    """The I2C_SLAVE ioctl smbus2 issues before every SMBus call: 7-bit addresses only."""
+    if not 0 <= int(addr) <= 0x7F:
+        raise _einval(f"I2C_SLAVE address {addr:#x} is not a 7-bit address")
 
 
 class I2CBus:
@@ -203,59 +220,78 @@ class I2CBus:
             raise OSError(errno.EOPNOTSUPP, "PEC is not supported on this bus (nor by the VL53L1X)")
 
     def write_quick(self, i2c_addr: int, force: bool | None = None) -> None:
+        _set_address(i2c_addr)
         self.transfer([(i2c_addr, False, b"")])
 
     def read_byte(self, i2c_addr: int, force: bool | None = None) -> int:
+        _set_address(i2c_addr)
         return self.transfer([(i2c_addr, True, 1)])[0][0]
 
     def write_byte(self, i2c_addr: int, value: int, force: bool | None = None) -> None:
+        _set_address(i2c_addr)
         self.transfer([(i2c_addr, False, bytes([value]))])
 
     def read_byte_data(self, i2c_addr: int, register: int, force: bool | None = None) -> int:
+        _set_address(i2c_addr)
         return self.transfer([(i2c_addr, False, bytes([register])), (i2c_addr, True, 1)])[0][0]
 
     def write_byte_data(self, i2c_addr: int, register: int, value: int, force: bool | None = None) -> None:
+        _set_address(i2c_addr)
         self.transfer([(i2c_addr, False, bytes([register, value]))])
 
     def read_word_data(self, i2c_addr: int, register: int, force: bool | None = None) -> int:
+        _set_address(i2c_addr)
         lo, hi = self.transfer([(i2c_addr, False, bytes([register])), (i2c_addr, True, 2)])[0]
         return lo | hi << 8  # SMBus words travel low byte first
 
     def write_word_data(self, i2c_addr: int, register: int, value: int, force: bool | None = None) -> None:
+        _set_address(i2c_addr)
         self.transfer([(i2c_addr, False, bytes([register, value & 0xFF, value >> 8 & 0xFF]))])
 
     def process_call(self, i2c_addr: int, register: int, value: int, force: bool | None = None) -> int:
+        _set_address(i2c_addr)
         lo, hi = self.transfer(
             [(i2c_addr, False, bytes([register, value & 0xFF, value >> 8 & 0xFF])), (i2c_addr, True, 2)]
         )[0]
         return lo | hi << 8
 
     def read_block_data(self, i2c_addr: int, register: int, force: bool | None = None) -> list[int]:
+        _set_address(i2c_addr)
         return self._block_read(i2c_addr, bytes([register]))
 
     def write_block_data(self, i2c_addr: int, register: int, data: Sequence[int], force: bool | None = None) -> None:
         _check_block(data)
+        _set_address(i2c_addr)
         self.transfer([(i2c_addr, False, bytes([register, len(data), *data]))])
 
     def block_process_call(
         self, i2c_addr: int, register: int, data: Sequence[int], force: bool | None = None
     ) -> list[int]:
         _check_block(data)
+        _set_address(i2c_addr)
         return self._block_read(i2c_addr, bytes([register, len(data), *data]))
 
     def read_i2c_block_data(self, i2c_addr: int, register: int, length: int, force: bool | None = None) -> list[int]:
         if length > SMBUS_BLOCK_MAX:
             raise ValueError(f"Desired block length over {SMBUS_BLOCK_MAX} bytes")
+        _set_address(i2c_addr)
         return list(self.transfer([(i2c_addr, False, bytes([register])), (i2c_addr, True, length)])[0])
 
     def write_i2c_block_data(
         self, i2c_addr: int, register: int, data: Sequence[int], force: bool | None = None
     ) -> None:
         _check_block(data)
+        _set_address(i2c_addr)
         self.transfer([(i2c_addr, False, bytes([register, *data]))])
 
     def i2c_rdwr(self, *i2c_msgs: i2c_msg) -> None:
         """Combined transaction: the read messages' buffers are filled in place, as the ioctl does."""
+        # i2cdev_ioctl_rdwr's checks, all made before any message goes on the wire
+        if not 1 <= len(i2c_msgs) <= I2C_RDWR_IOCTL_MAX_MSGS:
+            raise _einval(f"I2C_RDWR of {len(i2c_msgs)} messages: 1 to {I2C_RDWR_IOCTL_MAX_MSGS}")
+        for m in i2c_msgs:
+            if m.len > I2C_RDWR_MAX_MSG_LEN:
+                raise _einval(f"I2C_RDWR message of {m.len} bytes: at most {I2C_RDWR_MAX_MSG_LEN}")
         plan = [(m.addr, bool(m.flags & I2C_M_RD), m.len if m.flags & I2C_M_RD else bytes(m)) for m in i2c_msgs]
         reads = iter(self.transfer(plan))
         for m in i2c_msgs:

@@ -53,6 +53,7 @@ WHO_AM_I = 0x75
 WHO_AM_I_ICM20602 = 0x12
 READ = 0x80
 SPI_MAX_SPEED_HZ = 10_000_000
+SPIDEV_BUFSIZ = 4096  # the kernel spidev module's default bufsiz, py-spidev's largest xfer
 GYRO_LSB_PER_DPS = (131.0, 65.5, 32.8, 16.4)  # GYRO_CONFIG FS_SEL 0..3
 ACCEL_LSB_PER_G = (16384.0, 8192.0, 4096.0, 2048.0)  # ACCEL_CONFIG FS_SEL 0..3
 GYRO_DLPF_HZ = (250.0, 176.0, 92.0, 41.0, 20.0, 10.0, 5.0, 3281.0)  # CONFIG DLPF_CFG 0..7
@@ -190,14 +191,31 @@ class SpiDev:
     `wiring` maps (bus, chip select) to a chip. Both xfer and xfer2 hold chip select low for the whole list,
     as py-spidev does (they differ only in a CS_HIGH workaround). A mode other than 0 or 3, or a clock above
     the chip's 10 MHz, reads back 0xFF: the chip no longer meets the bus timing, so nothing valid comes out.
+
+    What py-spidev 3.x refuses is refused with its exception and text (spidev_module.c): an empty transfer
+    (TypeError "Empty argument list."), one over the spidev buffer, 4096 bytes by default (OverflowError;
+    the kernel's spidev `bufsiz`, checked by py-spidev before the ioctl), and a mode above 3 (TypeError).
     """
 
     def __init__(self, wiring: Mapping[tuple[int, int], Icm20602]) -> None:
         self._wiring = wiring
         self._chip: Icm20602 | None = None
-        self.mode = 0
+        self._mode = 0
         self.max_speed_hz = 500_000
         self.bits_per_word = 8
+
+    @property
+    def mode(self) -> int:
+        return self._mode
+
+    @mode.setter
+    def mode(self, value: int) -> None:
+        if not isinstance(value, int):
+            raise TypeError("The mode attribute must be an integer")
+        value &= 0xFF  # py-spidev stores it in a uint8_t before checking
+        if value > 3:
+            raise TypeError("The mode attribute must be an integerbetween 0 and 3.")  # sic, as py-spidev says
+        self._mode = value
 
     def open(self, bus: int, device: int) -> None:
         chip = self._wiring.get((bus, device))
@@ -212,10 +230,15 @@ class SpiDev:
         return self.xfer2(values, speed_hz, delay_usecs, bits_per_word)
 
     def xfer2(self, values: list[int], speed_hz: int = 0, delay_usecs: int = 0, bits_per_word: int = 0) -> list[int]:
+        n = len(values) & 0xFFFF  # py-spidev's length is a uint16_t
+        if n == 0:
+            raise TypeError("Empty argument list.")
+        if n > SPIDEV_BUFSIZ:
+            raise OverflowError(f"Argument list size exceeds {SPIDEV_BUFSIZ} bytes.")
         chip = self._chip
         if chip is None:
             raise OSError(9, "Bad file descriptor")  # what py-spidev raises on a closed device
-        if self.mode not in (0, 3) or (speed_hz or self.max_speed_hz) > SPI_MAX_SPEED_HZ:
+        if self._mode not in (0, 3) or (speed_hz or self.max_speed_hz) > SPI_MAX_SPEED_HZ:
             return [0xFF] * len(values)
         return chip.transfer(values)
 
