@@ -19,6 +19,12 @@ Frames on the wire (MAVLink 2, common dialect, built by pymavlink):
   and q as above (the marker's own axes taken as FLU), position_valid 1, type LANDING_TARGET_TYPE_VISION_OTHER,
   target_num 1, distance = the drone-to-marker distance; the camera-angle fields are 0 (no camera).
 time_usec of both is the capture time in microseconds of simulation time.
+
+The link, as a MAVLink peer: one sequence number per link (system_id, component_id), advancing by one with every
+packet of every type, so a receiver's loss counter (pymavlink's mav_loss, MAVProxy's link status) sees no
+gaps. A HEARTBEAT goes out once a second of the stream's clock (at 0 s, 1 s, ...), in the first datagram due
+at or after that time: type MAV_TYPE_ONBOARD_CONTROLLER and autopilot MAV_AUTOPILOT_INVALID (a MAVLink
+component that is not a flight controller, so ground stations do not take it for the vehicle), state ACTIVE.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ if TYPE_CHECKING:
 
 Quaternion = tuple[float, float, float, float]
 Vector = tuple[float, float, float]
+HEARTBEAT_PERIOD_S = 1.0  # MAVLink's 1 Hz
 
 
 @dataclass(frozen=True)
@@ -64,6 +71,10 @@ class MocapConfig:
                 raise ValueError(f"mocap {name}={value!r} must be finite and >= 0")
         if not 0.0 <= self.dropout_prob < 1.0:
             raise ValueError(f"mocap dropout_prob={self.dropout_prob!r} must be in [0, 1)")
+        for name in ("system_id", "component_id"):  # 0 addresses every system (component): no sender's id
+            value = getattr(self, name)
+            if not (isinstance(value, int) and 1 <= value <= 255):
+                raise ValueError(f"mocap {name}={value!r} must be an integer 1..255")
 
 
 def _rotvec_quat(v: np.ndarray) -> Quaternion:
@@ -95,7 +106,10 @@ class MocapStream:
         self._next_frame = 0
         self._queue: deque[tuple[float, MocapFrame]] = deque()
         self._marker: tuple[Vector, Quaternion] = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+        self._next_heartbeat_s = 0.0
+        self._heartbeat = b""  # one due, to go out with the next datagram
         self.frames_sent = 0
+        self.heartbeats_sent = 0
 
     def set_marker(self, position_m: Vector, quaternion: Quaternion = (1.0, 0.0, 0.0, 0.0)) -> None:
         """The goal marker's pose in the cage frame."""
@@ -119,13 +133,31 @@ class MocapStream:
                 self._capture(*self._marker),
             )
             self._queue.append((t_capture + cfg.latency_s, frame))
+        if self._next_heartbeat_s <= state.t_s and not self._heartbeat:
+            self._heartbeat = self._pack(
+                self._mav.heartbeat_encode(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+                )
+            )
+            self._next_heartbeat_s = (math.floor(state.t_s / HEARTBEAT_PERIOD_S) + 1) * HEARTBEAT_PERIOD_S
         sent = []
         while self._queue and self._queue[0][0] <= state.t_s:
             frame = self._queue.popleft()[1]
-            self._send(self.encode(frame))
+            self._send(self._take_heartbeat() + self.encode(frame))
             self.frames_sent += 1
             sent.append(frame)
         return sent
+
+    def _take_heartbeat(self) -> bytes:
+        data, self._heartbeat = self._heartbeat, b""
+        self.heartbeats_sent += bool(data)
+        return data
+
+    def _pack(self, msg) -> bytes:
+        """A packet with this link's next sequence number (pymavlink's pack leaves counting to send())."""
+        data = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return data
 
     def _capture(self, position_m: Vector, quaternion: Quaternion) -> tuple[Vector, Quaternion] | None:
         cfg = self.config
@@ -145,8 +177,7 @@ class MocapStream:
         out = b""
         if frame.drone is not None:
             (n, e, d), q = frame.drone
-            msg = self._mav.att_pos_mocap_encode(t_us, q, n, e, d, [math.nan] + [0.0] * 20)
-            out += msg.pack(self._mav)
+            out += self._pack(self._mav.att_pos_mocap_encode(t_us, q, n, e, d, [math.nan] + [0.0] * 20))
         if frame.marker is not None:
             (n, e, d), q = frame.marker
             dist = math.dist(frame.drone[0], (n, e, d)) if frame.drone is not None else 0.0
@@ -154,7 +185,7 @@ class MocapStream:
                 t_us, 1, mavlink.MAV_FRAME_LOCAL_NED, 0.0, 0.0, dist, 0.0, 0.0, n, e, d, q,
                 mavlink.LANDING_TARGET_TYPE_VISION_OTHER, 1,
             )  # fmt: skip
-            out += msg.pack(self._mav)
+            out += self._pack(msg)
         return out
 
 
