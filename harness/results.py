@@ -8,18 +8,27 @@ success rate over all the row's flights, the time to success and the final error
 population one) over the successful flights whose value is finite, the wall hits over all flights.
 
 Standard library only, and nothing from learner/: the paper's figures are read from harness/report.py's source,
-not imported, so that generating (and checking) the results needs neither numpy nor torch.
+not imported, so that generating (and checking) the results needs neither numpy nor torch. Only `flyhil results
+add` (add_rows: a row from a folder that `flyhil evaluate` wrote) imports the learner, inside its functions, to read
+the model's provenance and where its controller takes its trim and position from.
 """
 
 from __future__ import annotations
 
+import argparse
 import ast
+import contextlib
 import csv
 import hashlib
+import io
 import json
 import math
 import os
+import re
+import shlex
+import shutil
 import statistics
+import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +49,7 @@ SETTING_NAMES = {"yaw_off": "Yaw disabled", "yaw_on": "Yaw active"}
 CONFIG_ORDER = ("mocapvel", "mocap", "lidarvel", "lidar")
 FALLBACK_CONFIG_NAMES = {"mocapvel": "MocapVel", "mocap": "Mocap", "lidarvel": "LiDARVel", "lidar": "LiDAR"}
 POSITIONS = ("measured", "readout", "n/a")
-TRIMS = ("auto", "off", "n/a")
+TRIMS = ("auto", "off", "mocap", "tof", "readout", "n/a")  # --trim, or n/a for the PID
 
 
 @dataclass(frozen=True)
@@ -442,3 +451,263 @@ def write(root: Path = ROOT) -> list[Path]:
     for p, text in changed:
         atomic_write_text(p, text)
     return [p for p, _ in changed]
+
+
+# `flyhil results add`: a row from a folder that `flyhil evaluate` wrote. What flew is read from the report's
+# command line, the model's checkpoint and the checkout the evaluation flew from; only this path imports the
+# learner (and torch), so `flyhil --help` and the generator above stay light.
+
+REPORT_COMMAND = re.compile(r"^Command: `(.*)` \((\d+) s wall time\)", re.M)
+ROW_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+SCENARIO_COPIES = Path("results") / "scenarios"  # where a scenario file from outside the checkout is copied
+# What `flyhil results` itself writes, and so may differ from HEAD without the code that flew being dirty.
+GENERATED = ("results/", RESULTS_MD, README)
+
+
+def _git(repo: Path, *args: str, strip: bool = True) -> str:
+    try:
+        out = subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True, text=True)
+    except FileNotFoundError:
+        raise ValueError("git: not found") from None
+    except subprocess.CalledProcessError as e:
+        why = (e.stderr.strip().splitlines() or ["failed"])[-1]
+        raise ValueError(f"git {' '.join(args)} in {repo}: {why}") from None
+    return out.stdout.strip() if strip else out.stdout
+
+
+def _inside(path: Path, folder: Path) -> Path | None:
+    """path relative to folder, or None where it is outside it."""
+    try:
+        return path.resolve().relative_to(folder.resolve())
+    except ValueError:
+        return None
+
+
+def code_commit(code: Path, allow: tuple[Path, ...] = ()) -> str:
+    """HEAD of the checkout whose code flew the rows; an error where that checkout is dirty (a tracked file changed,
+    or an untracked one that is not ignored), leaving out what `flyhil results` writes and the `allow`ed folders
+    (the evaluation folders)."""
+    top = Path(_git(code, "rev-parse", "--show-toplevel"))
+    skip = [r.as_posix() + "/" for r in (_inside(a, top) for a in allow) if r is not None and r.parts]
+    dirty = []
+    entries = iter(_git(code, "status", "--porcelain", "-z", "--untracked-files=all", strip=False).split("\0"))
+    for entry in entries:
+        if not entry:
+            continue
+        path = entry[3:]
+        if entry[0] in "RC":  # a rename or copy: its source path follows
+            next(entries, None)
+        if not any(path == g or (g.endswith("/") and path.startswith(g)) for g in GENERATED + tuple(skip)):
+            dirty.append(path)
+    if dirty:
+        more = f" and {len(dirty) - 1} more" if len(dirty) > 1 else ""
+        raise ValueError(f"{top} is dirty ({dirty[0]}{more}): the figures must come from a commit; commit, then "
+                         "fly again")  # fmt: skip
+    return _git(code, "rev-parse", "HEAD")
+
+
+def read_report(folder: Path) -> tuple[str, int]:
+    """The command and the flights' wall time [s] from the report.md that `flyhil evaluate` wrote in folder."""
+    report = folder / "report.md"
+    if not folder.is_dir():
+        raise ValueError(f"{folder}: not a folder")
+    if not report.is_file():
+        raise ValueError(f"{report}: missing (not a folder that flyhil evaluate wrote)")
+    found = REPORT_COMMAND.search(report.read_text(encoding="utf-8"))
+    if not found:
+        raise ValueError(f"{report}: no 'Command: `...` (N s wall time)' line")
+    return found.group(1), int(found.group(2))
+
+
+def parse_evaluate(command: str, where: Path) -> argparse.Namespace:
+    """The options of a `flyhil evaluate` command line, as flyhil evaluate's own parser reads them (its
+    defaults included; --workers None where the command does not give it: the default is the flying machine's
+    core count)."""
+    from harness.commands import evaluate
+
+    tokens = shlex.split(command)
+    if "evaluate" not in tokens:
+        raise ValueError(f"{where}: {command!r} is not a flyhil evaluate command")
+    parser = argparse.ArgumentParser(prog="flyhil", add_help=False)
+    sub = parser.add_subparsers(dest="command")
+    evaluate.add_parser(sub)
+    sub.choices["evaluate"].set_defaults(workers=None)
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            args = parser.parse_args(["evaluate", *tokens[tokens.index("evaluate") + 1 :]])
+    except SystemExit:
+        why = (err.getvalue().strip().splitlines() or ["does not parse"])[-1]
+        raise ValueError(f"{where}: its command does not parse as flyhil evaluate's ({why})") from None
+    if args.policy_alone:  # as flyhil evaluate reads it (harness/commands/evaluate.py's configs_of)
+        args.trim, args.relative_position = "off", "readout"
+    return args
+
+
+def preset_of(command: str) -> tuple[str, str | None]:
+    """The preset a `flyhil reproduce` (or train) command trained with (--preset P, else "default"), and its other
+    options beyond --config, --yaw and --out (None where there are none)."""
+    tokens = shlex.split(command)[2:]
+    preset, extra, i = "default", [], 0
+    while i < len(tokens):
+        name, eq, value = tokens[i].partition("=")
+        if name in ("--config", "--yaw", "--out", "--preset"):
+            if not eq:
+                value = tokens[i + 1] if i + 1 < len(tokens) else ""
+            i += 1 if eq else 2
+            preset = value if name == "--preset" else preset
+            continue
+        extra.append(tokens[i])
+        i += 1
+    return preset, shlex.join(extra) or None
+
+
+@dataclass(frozen=True)
+class NewRow:
+    """A row ready to write: its row.json, the results.csv it copies, and a scenario file to copy (or None)."""
+
+    id: str
+    meta: dict
+    csv: Path
+    scenario_copy: tuple[Path, Path] | None  # (from, to under the destination)
+
+
+def _model_fields(model: str, code: Path, args: argparse.Namespace, where: Path) -> dict:
+    from harness.tof.layout import load_layout
+    from learner.model.checkpoint import load_parts
+    from learner.onboard.controller import load_controller
+    from learner.onboard.slot import TrimConfig
+
+    path = Path(model) if Path(model).is_absolute() else code / model
+    rel = _inside(path, code)
+    if rel is None:
+        raise ValueError(f"{where}: --controller {model}: not a file of {code} (a row's model must be committed)")
+    if not path.is_file():
+        raise ValueError(f"{where}: --controller {model}: no such file in {code}")
+    commit = _git(code, "log", "-1", "--format=%H", "--", rel.as_posix())
+    if not commit:
+        raise ValueError(f"{where}: --controller {model}: never committed in {code}")
+    provenance = load_parts(path).provenance
+    if not provenance.get("command"):
+        raise ValueError(f"{where}: {model} has no provenance (not published by flyhil reproduce)")
+    try:
+        ctrl = load_controller(path, seed=args.seed, trim=TrimConfig(source=args.trim,
+                               relative_position=args.relative_position), tof_layout=load_layout())  # fmt: skip
+    except ValueError as e:
+        raise ValueError(f"{where}: {model}: {e}") from None
+    preset, extra = preset_of(provenance["command"])
+    fields = {
+        "controller": rel.as_posix(),
+        "model_sha256": sha256(path),
+        "model_commit": commit,
+        "trained_from": {"code_version": provenance.get("code_version"), "command": provenance["command"]},
+        "preset": preset,
+        "trim": args.trim,
+        "trim_source": None if args.trim == "off" else ctrl.trim_source,
+        "relative_position": args.relative_position,
+        "position": "measured" if ctrl.relative_position == "mocap" else "readout",
+    }
+    if extra:
+        fields["preset_overrides"] = extra
+    return fields
+
+
+PID_FIELDS = {"controller": "pid", "model_sha256": None, "model_commit": None, "trained_from": None, "preset": "n/a",
+              "trim": "n/a", "trim_source": None, "relative_position": None, "position": "n/a"}  # fmt: skip
+
+
+def _scenario(given: str, code: Path, dest: Path, made_by: str | None, where: Path):
+    """The row's scenarios field, and the copy to make: a file that the destination checkout holds at the same
+    path with the same content is recorded by that path; any other is copied to results/scenarios/ (unless a file
+    there has its content already)."""
+    path = Path(given) if Path(given).is_absolute() else code / given
+    if not path.is_file():
+        raise ValueError(f"{where}: --scenarios {given}: no such file")
+    digest = sha256(path)
+    rel = _inside(path, code) or _inside(path, dest)
+    copy = None
+    if rel is None or not (dest / rel).is_file() or sha256(dest / rel) != digest:
+        copies = sorted((dest / SCENARIO_COPIES).glob("*")) if (dest / SCENARIO_COPIES).is_dir() else []
+        same = [p for p in copies if p.is_file() and sha256(p) == digest]  # copied before, maybe by another name
+        rel = same[0].relative_to(dest) if same else SCENARIO_COPIES / path.name
+        there = dest / rel
+        if there.is_file() and sha256(there) != digest:
+            raise ValueError(f"{where}: --scenarios {given}: {there} exists with other content")
+        copy = None if there.is_file() else (path, there)
+    field = {"path": rel.as_posix(), "sha256": digest}
+    if made_by:
+        field["made_by"] = made_by
+    return field, copy
+
+
+def build_row(folder: Path, row_id: str, code: Path, dest: Path, evaluated_at: str, made_by: str | None = None,
+              eval_machine: str | None = None, workers: int | None = None) -> NewRow:  # fmt: skip
+    """The row of the evaluation in folder, flown by the code of checkout `code` at commit `evaluated_at`."""
+    if not ROW_ID.fullmatch(row_id) or row_id == SCENARIO_COPIES.name:
+        raise ValueError(f"row id {row_id!r}: letters, digits, '.', '_' and '-' (and not {SCENARIO_COPIES.name!r})")
+    command, flights_wall = read_report(folder)
+    where = folder / "report.md"
+    args = parse_evaluate(command, where)
+    configs = [c.strip() for c in args.config.split(",") if c.strip()]
+    settings = [s.strip() for s in args.setting.split(",") if s.strip()]
+    if len(configs) != 1 or len(settings) != 1 or settings == ["all"]:
+        raise ValueError(f"{where}: a row is one configuration and one setting; it flew --config {args.config} "
+                         f"--setting {args.setting}")  # fmt: skip
+    if workers is not None and args.workers is not None and workers != args.workers:
+        raise ValueError(f"{where}: --workers {workers}, but it flew with --workers {args.workers}")
+    flights = folder / "results.csv"
+    read_flights(flights, settings[0], configs[0])
+    with flights.open(newline="") as fh:
+        flown = {r.get("controller") for r in csv.DictReader(fh)}
+    if flown != {args.controller}:
+        raise ValueError(f"{flights}: flights of {sorted(map(str, flown))}, its command flew {args.controller}")
+    meta = {"configuration": configs[0], "setting": settings[0]}
+    meta |= PID_FIELDS if args.controller == "pid" else _model_fields(args.controller, code, args, where)
+    scenarios, copy = _scenario(args.scenarios, code, dest, made_by, where)
+    meta |= {"scenarios": scenarios, "seed": args.seed, "command": command, "evaluated_at": evaluated_at,
+             "wall_s": float(flights_wall), "flights_wall_s": flights_wall,
+             "workers": args.workers if args.workers is not None else workers}  # fmt: skip
+    if eval_machine:
+        meta["eval_machine"] = eval_machine
+    return NewRow(row_id, meta, flights, copy)
+
+
+def _atomic_copy(src: Path, dst: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def add_rows(folders: list[tuple[Path, str]], dest: Path = ROOT, code: Path = ROOT, replace: bool = False,
+             made_by: str | None = None, eval_machine: str | None = None,
+             workers: int | None = None) -> list[Path]:  # fmt: skip
+    """Write results/<id>/{results.csv,row.json} in dest for each (evaluation folder, row id); every row is
+    built (and checked) before any is written. The rows' code is checkout `code`, which must be clean."""
+    for folder, _ in folders:
+        read_report(folder)  # not an evaluation folder: say so first
+    ids = [row_id for _, row_id in folders]
+    twice = sorted({i for i in ids if ids.count(i) > 1})
+    if twice:
+        raise ValueError(f"row id(s) {', '.join(twice)} given twice")
+    for row_id in ids:
+        if (dest / "results" / row_id).exists() and not replace:
+            raise ValueError(f"{dest / 'results' / row_id} exists: --replace to re-make it")
+    evaluated_at = code_commit(code, allow=tuple(f for f, _ in folders))
+    rows = [build_row(f, i, code, dest, evaluated_at, made_by, eval_machine, workers) for f, i in folders]
+    written = []
+    for row in rows:
+        if row.scenario_copy and not row.scenario_copy[1].is_file():
+            row.scenario_copy[1].parent.mkdir(parents=True, exist_ok=True)
+            _atomic_copy(*row.scenario_copy)
+        folder = dest / "results" / row.id
+        folder.mkdir(parents=True, exist_ok=True)
+        _atomic_copy(row.csv, folder / "results.csv")
+        atomic_write_text(folder / "row.json", json.dumps(row.meta, indent=2) + "\n")
+        read_row(folder)
+        written.append(folder)
+    return written

@@ -182,3 +182,164 @@ def test_nothing_heavy_is_imported():
             "bad = [m for m in sys.modules if m.split('.')[0] in ('numpy', 'torch', 'matplotlib', 'learner')]; "
             "assert not bad, bad")  # fmt: skip
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+# `flyhil results add`: a row made by committed code from a folder that `flyhil evaluate` wrote.
+
+MODEL = "models/mocapvel-yaw-off.pt"
+# The fields a re-made row must agree on with the committed one; model_commit and evaluated_at are the checkout's,
+# wall_s the report's.
+AGREE = ("configuration", "setting", "controller", "model_sha256", "trained_from", "preset", "preset_overrides",
+         "trim", "trim_source", "relative_position", "position", "seed", "command", "workers")  # fmt: skip
+
+
+def _git(repo: Path, *args: str) -> str:
+    return subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True, text=True).stdout.strip()
+
+
+def _committed_checkout(tmp_path: Path) -> Path:
+    """A clean git checkout holding the model and the scenario file, committed: the code that 'flew'."""
+    code = tmp_path / "code"
+    for rel in (MODEL, "scenarios/fly_to_marker.toml"):
+        (code / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(ROOT / rel, code / rel)
+    _git(tmp_path, "init", "-q", str(code))
+    _git(code, "add", ".")
+    _git(code, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "model")
+    return code
+
+
+def _committed_row(row_id: str) -> dict:
+    path = ROOT / "results" / row_id / "row.json"
+    if not path.is_file():
+        pytest.skip(f"{row_id} not committed")
+    return json.loads(path.read_text())
+
+
+def _fake_evaluation(folder: Path, row_id: str, wall: int = 7) -> Path:
+    """report.md's command line (and wall time) and results.csv as flyhil evaluate wrote them for a committed row."""
+    folder.mkdir(parents=True)
+    command = _committed_row(row_id)["command"]
+    (folder / "report.md").write_text(f"# Fly to marker\n\nCommand: `{command}` ({wall} s wall time). Goal trim.\n")
+    shutil.copyfile(ROOT / "results" / row_id / "results.csv", folder / "results.csv")
+    return folder
+
+
+def test_add_remakes_a_committed_row(tmp_path):
+    """From the report and results.csv of a committed row, `add` makes its row.json again: the same model,
+    provenance, preset, trim source and position source (resolved by the real checkpoint), the same figures."""
+    row_id = "mocapvel-yaw-off-trim-auto"
+    old = _committed_row(row_id)
+    code = dest = _committed_checkout(tmp_path)  # the rows are written into the checkout that flew them
+    evaluation = _fake_evaluation(tmp_path / "eval", row_id)
+    [folder] = results.add_rows([(evaluation, row_id)], dest=dest, code=code, eval_machine="2 shared CPU cores")
+    new = json.loads((folder / "row.json").read_text())
+    assert list(new) == list(old)  # the fields the committed rows have, in their order
+    assert {k: new.get(k) for k in AGREE} == {k: old.get(k) for k in AGREE}
+    assert (new["trim"], new["trim_source"], new["position"]) == ("auto", "mocap", "measured")
+    assert new["scenarios"] == old["scenarios"]
+    assert new["model_commit"] == new["evaluated_at"] == _git(code, "rev-parse", "HEAD")
+    assert (new["wall_s"], new["flights_wall_s"], new["eval_machine"]) == (7.0, 7, "2 shared CPU cores")
+    assert results.read_row(folder).stats == results.read_row(ROOT / "results" / row_id).stats
+    assert not list(folder.glob(".*.tmp"))
+
+
+def test_add_a_real_evaluation_on_drawn_pairs(tmp_path):
+    """A real (short) flight of the committed model's policy alone on the drawn pairs of seed 1, from a file
+    outside the checkout: the file is copied into results/scenarios/ with made_by, and the flight is the committed
+    row's first, to the bit."""
+    row_id = "mocapvel-yaw-off-policy-alone-pairs1"
+    old = _committed_row(row_id)
+    flyhil = Path(sys.executable).parent / "flyhil"
+    if not flyhil.is_file():
+        pytest.skip("no flyhil script beside this Python")
+    code, dest, out = _committed_checkout(tmp_path), tmp_path / "dest", tmp_path / "eval"
+    pairs = tmp_path / "pairs1.toml"
+    shutil.copyfile(ROOT / old["scenarios"]["path"], pairs)
+    subprocess.run([str(flyhil), "evaluate", "--controller", MODEL, "--config", "mocapvel", "--setting", "yaw_off",
+                    "--scenarios", str(pairs), "--policy-alone", "--pairs", "1", "--workers", "1", "--time-limit", "8",
+                    "--out", str(out)], check=True, cwd=ROOT, capture_output=True)  # fmt: skip
+    (dest / "results").mkdir(parents=True)
+    made_by = "flyhil pairs --count 12 --seed 1"
+    [folder] = results.add_rows([(out, "x")], dest=dest, code=code, made_by=made_by)
+    new = json.loads((folder / "row.json").read_text())
+    same = ("configuration", "setting", "controller", "model_sha256", "trained_from", "preset", "preset_overrides",
+            "trim_source", "seed")  # fmt: skip
+    assert {k: new.get(k) for k in same} == {k: old.get(k) for k in same}
+    # --policy-alone is --trim off --relative-position readout
+    assert (new["trim"], new["relative_position"], new["position"]) == ("off", "readout", "readout")
+    assert new["scenarios"] == {"path": "results/scenarios/pairs1.toml", "sha256": old["scenarios"]["sha256"],
+                                "made_by": made_by}  # fmt: skip
+    assert results.sha256(dest / "results/scenarios/pairs1.toml") == old["scenarios"]["sha256"]
+    assert new["workers"] == 1 and "eval_machine" not in new
+    with (folder / "results.csv").open(newline="") as fh, (ROOT / "results" / row_id / "results.csv").open() as gh:
+        flown, committed = next(csv.DictReader(fh)), next(csv.DictReader(gh))
+    del flown["recording"], committed["recording"]
+    assert flown == committed
+
+
+def _cli(args: list[str], capsys) -> tuple[int, str]:
+    from harness.cli import main
+
+    code = main(args)
+    return code, capsys.readouterr().err.strip()
+
+
+def test_add_refuses_a_folder_without_a_report(tmp_path, capsys):
+    (tmp_path / "eval").mkdir()
+    code, err = _cli(["results", "add", str(tmp_path / "eval"), "--root", str(tmp_path)], capsys)
+    assert code == 2 and "report.md: missing" in err and "\n" not in err
+
+
+def test_add_refuses_an_existing_row_without_replace(tmp_path, capsys):
+    evaluation = _fake_evaluation(tmp_path / "eval", "pid-mocapvel-yaw-off")
+    (tmp_path / "results" / "eval").mkdir(parents=True)
+    code, err = _cli(["results", "add", str(evaluation), "--root", str(tmp_path)], capsys)
+    assert code == 2 and "exists: --replace" in err and "\n" not in err
+
+
+def test_add_refuses_a_dirty_checkout(tmp_path):
+    code, dest = _committed_checkout(tmp_path), tmp_path / "dest"
+    evaluation = _fake_evaluation(tmp_path / "eval", "pid-mocapvel-yaw-off")
+    (code / "scenarios/fly_to_marker.toml").write_text("changed\n")
+    with pytest.raises(ValueError, match="dirty") as e:
+        results.add_rows([(evaluation, "pid")], dest=dest, code=code)
+    assert "\n" not in str(e.value) and not dest.exists()
+
+
+def test_add_a_pid_row_and_replace_it(tmp_path):
+    """The PID's model fields are null; a second add of the same id needs replace=True (the first row, in the
+    checkout's results/, does not make it dirty)."""
+    code = dest = _committed_checkout(tmp_path)
+    evaluation = _fake_evaluation(tmp_path / "eval", "pid-mocapvel-yaw-off", wall=6)
+    old = _committed_row("pid-mocapvel-yaw-off")
+    [folder] = results.add_rows([(evaluation, "pid-mocapvel-yaw-off")], dest=dest, code=code,
+                                eval_machine=old["eval_machine"])  # fmt: skip
+    new = json.loads(folder.joinpath("row.json").read_text())
+    assert {k: v for k, v in new.items() if k not in ("evaluated_at", "wall_s")} == {
+        k: v for k, v in old.items() if k not in ("evaluated_at", "wall_s")}  # fmt: skip
+    with pytest.raises(ValueError, match="--replace"):
+        results.add_rows([(evaluation, "pid-mocapvel-yaw-off")], dest=dest, code=code)
+    assert results.add_rows([(evaluation, "pid-mocapvel-yaw-off")], dest=dest, code=code, replace=True) == [folder]
+
+
+def test_add_command_line(capsys):
+    from harness.cli import parser
+
+    args = parser().parse_args(["results", "add", "a", "b", "--made-by", "flyhil pairs --seed 1", "--replace"])
+    assert (args.action, args.evaldirs, args.made_by, args.replace) == ("add", [Path("a"), Path("b")],
+                                                                        "flyhil pairs --seed 1", True)  # fmt: skip
+    assert parser().parse_args(["results", "--check"]).action is None
+    code, err = _cli(["results", "add", "a", "b", "--id", "x"], capsys)
+    assert code == 2 and "one EVALDIR" in err
+
+
+@pytest.mark.parametrize(("command", "expected"), [
+    ("flyhil reproduce --config mocap --yaw on --out /r", ("default", None)),
+    ("flyhil reproduce --config mocap --yaw off --agent-iterations 3000 --round-fraction 0.33 --out /r",
+     ("default", "--agent-iterations 3000 --round-fraction 0.33")),
+    ("flyhil reproduce --preset fast --config lidar --out=/r --rounds 1", ("fast", "--rounds 1")),
+    ("flyhil reproduce --preset=default,x.toml --yaw off", ("default,x.toml", None)),
+])  # fmt: skip
+def test_preset_of(command, expected):
+    assert results.preset_of(command) == expected

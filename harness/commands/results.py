@@ -2,9 +2,16 @@
 
     flyhil results            # rewrite RESULTS.md, and README.md's block between its results markers
     flyhil results --check    # write nothing; exit 1 naming the stale file
+    flyhil results add EVALDIR [EVALDIR ...] [--id ROW] [--replace] [--made-by TEXT] [--eval-machine TEXT]
+                              # results/<ROW>/ from folders that `flyhil evaluate` wrote (ROW: the folder's name)
 
 Each row is results/<row-id>/ with the results.csv that `flyhil evaluate` wrote and a row.json saying what flew
 (model and provenance, preset, trim, position source, scenario file, seed, command, commit). See harness/results.py.
+
+`add` reads what flew from the folder's report.md (its command line and wall time), the model's checkpoint (its
+sha256, last commit and provenance, the trim and position source its controller resolves) and this checkout,
+whose code must have flown it: it must be clean, and its HEAD is the row's evaluated_at. Relative paths in the
+command are this checkout's; a scenario file from outside it is copied to results/scenarios/.
 """
 
 from __future__ import annotations
@@ -19,13 +26,28 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("--check", action="store_true", help="write nothing; exit 1 if a generated file is stale")
     p.add_argument("--root", type=Path, help="the checkout holding results/ (default: this package's)")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, action=None)
+    actions = p.add_subparsers(dest="action", metavar="{add}")
+    a = actions.add_parser("add", help="make results/<ROW>/ from folders that flyhil evaluate wrote",
+                           description="Make results/<ROW>/{results.csv,row.json} from each folder that "
+                                       "flyhil evaluate wrote (report.md, results.csv), flown by this checkout's "
+                                       "code.")  # fmt: skip
+    a.add_argument("evaldirs", nargs="+", type=Path, metavar="EVALDIR", help="a folder that flyhil evaluate wrote")
+    a.add_argument("--id", dest="row_id", metavar="ROW", help="the row's id (one EVALDIR only; default: its name)")
+    a.add_argument("--replace", action="store_true", help="re-make a row that exists")
+    a.add_argument("--made-by", metavar="TEXT", help="how the scenario file was made, e.g. 'flyhil pairs --seed 1'")
+    a.add_argument("--eval-machine", metavar="TEXT", help="what it flew on, e.g. '2 shared CPU cores'")
+    a.add_argument("--workers", type=int, help="its --workers, where its command does not give them")
+    a.add_argument("--root", type=Path, default=argparse.SUPPRESS,
+                   help="the checkout to write the rows into (default: this package's)")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
     from harness.results import ROOT, stale, write
 
     root = args.root or ROOT
+    if getattr(args, "action", None) == "add":
+        return run_add(args, root)
     if args.check:
         old = stale(root)
         if old:
@@ -37,4 +59,18 @@ def run(args: argparse.Namespace) -> int:
     written = write(root)
     print(f"flyhil results: wrote {', '.join(str(p.relative_to(root)) for p in written)}" if written
           else "flyhil results: nothing to write")  # fmt: skip
+    return 0
+
+
+def run_add(args: argparse.Namespace, root: Path) -> int:
+    from harness.results import ROOT, add_rows
+
+    if args.row_id is not None and len(args.evaldirs) != 1:
+        raise ValueError("--id names one row: give one EVALDIR with it")
+    folders = [(d, args.row_id or d.resolve().name) for d in args.evaldirs]
+    written = add_rows(folders, dest=root, code=ROOT, replace=args.replace, made_by=args.made_by,
+                       eval_machine=args.eval_machine, workers=args.workers)  # fmt: skip
+    for folder in written:
+        print(f"flyhil results: wrote {folder.relative_to(root)}/row.json and results.csv")
+    print("flyhil results: run `flyhil results` to regenerate RESULTS.md")
     return 0
