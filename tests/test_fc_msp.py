@@ -80,7 +80,7 @@ def test_bad_input() -> None:
     rig = Rig()
     rig.sending = False
     assert rig.request(c.MSP_SET_RAW_RC, struct.pack("<19H", *[1500] * 19)).direction == "!"  # > 18 channels
-    unknown = rig.request(77)
+    unknown = rig.request(63)  # no handler in 3.5.7 (77 is MSP_RXFAIL_CONFIG)
     assert unknown.direction == "!" and unknown.payload == b""
     v2 = rig.request(c.MSP_FC_VARIANT, version=MspVersion.V2)
     assert v2.version == MspVersion.V2 and v2.payload == b"BTFL"

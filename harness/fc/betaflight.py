@@ -25,6 +25,7 @@ from harness.fc import boxes as bx
 from harness.fc._loop import Core
 from harness.fc._loop import apply_betaflight_rates as apply_betaflight_rates  # re-exported
 from harness.fc.config import FcConfig
+from harness.fc.settings import Eeprom, Settings
 from harness.imu.icm20602 import (
     ACCEL_CONFIG,
     ACCEL_XOUT_H,
@@ -60,6 +61,8 @@ CHANNEL_RANGE_MIN, CHANNEL_RANGE_MAX = 900, 2100
 DSHOT_MIN_THROTTLE, DSHOT_MAX_THROTTLE, DSHOT_DISARM_COMMAND = 48, 2047, 0
 ARM_DELAY_MS = 500
 UART_RX_BUFFER_SIZE = 256
+CLI_GUARD_US = 100_000  # mspProcessPendingRequest: '#' or 'R' acts after 100 ms without further bytes
+REBOOT_CHARACTER = 0x52  # serialConfig reboot_character 'R'
 BATTERY_TASK_DIVIDER = 40  # 50 Hz
 # QUAD X, props in: {throttle, roll, pitch, yaw} for M1 rear right, M2 front right, M3 rear left, M4 front left.
 # _loop.c (pid_and_mix) writes these rows out by hand; tests/test_fc_flight.py checks them against this table.
@@ -129,12 +132,21 @@ class FlightController:
     pid_sum = _OnCore()
     motor = _OnCore()  # motor outputs, DShot values or PWM us
 
-    def __init__(self, config: FcConfig, spi: SpiDev, battery: Callable[[], Battery], port: SerialPort | None = None):
+    def __init__(self, config: FcConfig, spi: SpiDev, battery: Callable[[], Battery], port: SerialPort | None = None,
+                 settings: Settings | None = None, eeprom: Eeprom | None = None) -> None:  # fmt: skip
         from harness.fc.msp import MspHandler  # msp.py reads this module's state; imported here to avoid a cycle
 
         self.config = config
         self.port = port
         self._battery_fn = battery
+        # The stored configuration that MSP and the CLI read and change; `config` is what this boot flies with.
+        self.settings = settings if settings is not None else Settings.from_fc_config(config)
+        self.eeprom = eeprom if eeprom is not None else Eeprom()
+        self.cli = None  # the CLI session while the port is in CLI mode (interface/cli.c)
+        self._pending_request: str | None = None  # '#' -> "cli", 'R' -> "reboot" (mspEvaluateNonMspData)
+        self._serial_activity_us = 0
+        self.reboot_requested = False
+        self.on_reboot: Callable[[], None] | None = None  # set by the Board, which restarts the FC
         self.msp = MspHandler(self)
         c = config
         dt = PID_LOOP_US * 1e-6
@@ -167,7 +179,7 @@ class FlightController:
         self.rx_refresh_rate_us = RX_PROCESS_PERIOD_US
 
         # Modes, arming, failsafe.
-        self.mode_ranges = list(c.mode_ranges) + [None] * (20 - len(c.mode_ranges))
+        self.mode_ranges = self.settings.mode_ranges  # one list: MSP_SET_MODE_RANGE acts at once, as in 3.5
         self.rc_mode_active: set[int] = set()  # permanent ids of boxes whose range is active
         self.arming_disable_flags = bx.ARMING_DISABLED_BOOT_GRACE_TIME | bx.ARMING_DISABLED_CALIBRATING
         self._had_rx = False
@@ -580,6 +592,8 @@ class FlightController:
 
     # -- serial / battery ----------------------------------------------------------------------------
     def _serial_task(self) -> None:
+        """taskHandleSerial: the CLI takes every byte while it runs; else one MSP command per run, and a '#' or
+        'R' outside a frame, when disarmed, asks for the CLI or a reboot after 100 ms of quiet."""
         if self.port is None:
             return
         data = self.port.poll()
@@ -590,12 +604,64 @@ class FlightController:
                 data = data[:room]
             self._uart_rx += data
         buf = self._uart_rx
-        if not buf:
+        if self.cli is not None:
+            if buf:
+                out = self.cli.feed(bytes(buf))
+                buf.clear()
+                if out:
+                    self.port.write(out)
             return
-        frame, used = self.msp.parser.next_frame(buf)
+        if not buf:
+            if self._pending_request and self.time_us - self._serial_activity_us >= CLI_GUARD_US:
+                self._process_pending_request()
+            return
+        self._serial_activity_us = self.time_us
+        self._pending_request = None
+        parser = self.msp.parser
+        if not self.armed and (0x23 in buf or REBOOT_CHARACTER in buf):
+            # Byte by byte, so that a '#' or 'R' between frames is seen where 3.5.7 sees it.
+            frame, used = None, 0
+            for c in buf:
+                used += 1
+                if parser.idle and c != 0x24:  # not consumed by the MSP parser
+                    if c == 0x23:
+                        self._pending_request = "cli"
+                    elif c == REBOOT_CHARACTER:
+                        self._pending_request = "reboot"
+                    continue
+                frame = parser.feed_byte(c)
+                if frame is not None:
+                    break
+        else:
+            frame, used = parser.next_frame(buf)
         del buf[:used]
         if frame is not None:
             self.port.write(self.msp.process(frame))
+            if self.msp.reboot_pending:
+                self.msp.reboot_pending = False
+                self.request_reboot()
+
+    def _process_pending_request(self) -> None:
+        request, self._pending_request = self._pending_request, None
+        if request == "cli":
+            from harness.fc.cli import Cli
+
+            self.cli = Cli(self)
+            self.port.write(self.cli.enter())
+            self.arming_disable_flags |= bx.ARMING_DISABLED_CLI
+        elif request == "reboot":
+            self.request_reboot()  # 3.5.7 resets to the bootloader; there is none here, so it boots again
+
+    def request_reboot(self) -> None:
+        """systemReset: the Board restarts the FC from the saved settings (unsaved changes are lost)."""
+        self.reboot_requested = True
+        self.cli = None
+        if self.on_reboot is not None:
+            self.on_reboot()
+
+    def save_settings(self) -> None:
+        """writeEEPROM: the live settings, mode ranges included, to the eeprom."""
+        self.eeprom.save(self.settings)
 
     def _battery_task(self) -> None:
         self.battery = self._battery_fn()

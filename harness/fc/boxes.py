@@ -3,7 +3,8 @@
 A box has an internal id (boxId_e order, which STATUS flag bits and BOXNAMES follow) and a permanent id
 (what MSP_SET_MODE_RANGE and MSP_BOXIDS carry). Only the boxes 3.5's initActiveBoxIds enables for this board
 are "active": it has an accelerometer but no baro, mag or GPS, flies DShot, logs to flash, has an OSD, a
-camera-control pin and a VTX.
+camera-control pin and a VTX. The list is for the default features (AIRMODE off, ANTI_GRAVITY on, no GPS,
+3D, LED_STRIP or TELEMETRY), as initActiveBoxIds computes it at boot.
 """
 
 from __future__ import annotations
@@ -31,9 +32,12 @@ ACTIVE_BOXES: tuple[tuple[str, int], ...] = (
     ("PREARM", 36),
     ("VTX PIT MODE", 39),
     ("PARALYZE", 45),
+    ("ACRO TRAINER", 47),  # USE_ACRO_TRAINER (flash > 64 KB) with an accelerometer
 )
-# Every box 3.5 knows (findBoxByPermanentId accepts these even when inactive).
-KNOWN_PERMANENT_IDS = frozenset({*range(0, 38), *range(39, 47)})
+# Every box in 3.5.7's boxes[] table (findBoxByPermanentId finds these, active or not): 9, 14, 16, 18, 21,
+# 22 and 38 were removed from the table.
+KNOWN_PERMANENT_IDS = frozenset({*range(0, 47 + 1)} - {9, 14, 16, 18, 21, 22, 38})
+BOXES_PER_PAGE = 32  # serializeBoxReply
 BOX_ARM, BOX_ANGLE, BOX_HORIZON, BOX_FAILSAFE, BOX_AIRMODE, BOX_PREARM = 0, 1, 2, 27, 28, 36  # permanent ids
 
 # Arming-disable flag bits, 3.5 numbering (4.x inserted CRASH at bit 6 and renumbered the rest).
