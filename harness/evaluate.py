@@ -22,7 +22,7 @@ from harness.metrics import errors, judge
 from harness.processes import in_processes
 from harness.randomisation import draw, load_randomisation, nominal_inertia
 from harness.recording import FlightRecording
-from harness.scenarios import Scenario, load_scenario
+from harness.scenarios import Pair, Scenario, load_scenario
 from harness.sim import Start
 from learner.onboard.control import ControlLimits
 from learner.onboard.devices import load_device_config
@@ -85,13 +85,19 @@ def job_seed(base: int, setting: str, pair: int, repeat: int) -> int:
     return zlib.crc32(f"{base}/{setting}/{pair}/{repeat}".encode())
 
 
+def start_yaw_rad(pair: Pair, seed: int) -> float:
+    """The pair's start yaw where the file gives it; else (yaw active) drawn from the flight's seed."""
+    if pair.start_yaw_deg is not None:
+        return math.radians(pair.start_yaw_deg)
+    return float(np.random.default_rng(seed).uniform(-math.pi, math.pi))
+
+
 def run_job(job: Job) -> FlightResult:
     scenario = load_scenario(job.scenario)
     setting = scenario.settings[job.setting]
     pair = setting.pairs[job.pair]
     rules = replace(scenario.rules, time_limit_s=job.time_limit_s)
-    rng = np.random.default_rng(job.seed)
-    start_yaw = rng.uniform(-math.pi, math.pi) if setting.yaw else math.radians(pair.start_yaw_deg)
+    start_yaw = start_yaw_rad(pair, job.seed)
     goal_position, goal_yaw = scenario.goal(setting, pair)
     goal = np.array([*goal_position, math.cos(goal_yaw / 2), 0.0, 0.0, math.sin(goal_yaw / 2)])
     case = scenario.fault_cases[job.fault_case] if job.fault_case >= 0 else None

@@ -10,8 +10,9 @@ A file holds the rules at its top level and one table per setting, each with its
     start_yaw_deg = 0.0       # yaw off: one of the four cardinal directions
     marker = [1.0, 1.0, 0.0]  # the goal marker; the goal is hover_height_m above it
 
-With yaw active, the start yaw is drawn per flight from its seed and the goal yaw is the setting's fixed
-`goal_yaw_deg`. Every error names the file, the line and the field.
+With yaw active, a pair's `start_yaw_deg` (any angle) is its start yaw where it is given; where it is absent
+the start yaw is drawn per flight from the flight's seed. The goal yaw is the setting's fixed `goal_yaw_deg`.
+Every error names the file, the line and the field.
 
 Fault scenarios (scenarios/faults/*.toml) name a `base` file (relative to themselves) whose rules and
 settings they fly, may override its rules, and add a `[[faults]]` list (harness/faults/spec.py: kind,
@@ -62,7 +63,7 @@ class Rules:
 class Pair:
     index: int
     start: tuple[float, float]
-    start_yaw_deg: float
+    start_yaw_deg: float | None  # None (yaw active only): drawn per flight from its seed
     marker: tuple[float, float, float]
 
 
@@ -167,7 +168,9 @@ def load_scenario(path: str | Path, cage: CageConfig | None = None) -> Scenario:
                 if key not in p:
                     raise fail(_line_of(text, ptable, i, None), f"pair {i + 1} is missing the field {key!r}")
             start, marker = tuple(map(float, p["start"])), tuple(map(float, p["marker"]))
-            yaw_deg = float(p.get("start_yaw_deg", 0.0))
+            yaw_deg = float(p["start_yaw_deg"]) if "start_yaw_deg" in p else None
+            if yaw_deg is not None and not math.isfinite(yaw_deg):
+                raise fail(_line_of(text, ptable, i, "start_yaw_deg"), f"pair {i + 1}: start_yaw_deg must be finite")
             if len(start) != 2 or not cage.contains((*start, 1.0), margin=-WALL_CLEARANCE_M):
                 raise fail(_line_of(text, ptable, i, "start"), f"pair {i + 1}: start {start} is not on the floor "
                            "at least 0.2 m inside the cage")  # fmt: skip
@@ -175,7 +178,7 @@ def load_scenario(path: str | Path, cage: CageConfig | None = None) -> Scenario:
             if len(marker) != 3 or not cage.contains((marker[0], marker[1], goal_z), margin=-WALL_CLEARANCE_M):
                 raise fail(_line_of(text, ptable, i, "marker"), f"pair {i + 1}: marker {marker} puts the goal "
                            "outside the cage (or within 0.2 m of a wall)")  # fmt: skip
-            if not s["yaw"] and yaw_deg % 90 != 0:
+            if not s["yaw"] and yaw_deg % 90 != 0:  # present: checked above
                 raise fail(_line_of(text, ptable, i, "start_yaw_deg"), f"pair {i + 1}: with yaw off the drone "
                            f"faces a cardinal direction, not {yaw_deg} deg")  # fmt: skip
             pairs.append(Pair(i, start, yaw_deg, marker))
@@ -230,8 +233,8 @@ MARKER_HEIGHTS_M = (0.0, 0.3)  # on the floor or on the 0.3 m box, as there
 
 def random_pairs(like: Scenario, count: int, seed: int) -> str:
     """A scenario file's text: the rules and settings of `like`, each setting with `count` start/goal pairs
-    drawn from `seed`, uniform within PAIR_EXTENT_M of the centre (and with yaw off a cardinal start yaw), for
-    flying a controller where nobody tuned it."""
+    drawn from `seed`, uniform within PAIR_EXTENT_M of the centre (and with yaw off a cardinal start yaw; with yaw
+    active none, so each flight draws its own), for flying a controller where nobody tuned it."""
     if not 1 <= count <= 1000:
         raise ValueError(f"count={count!r} must be 1..1000")
     rng = np.random.default_rng(seed)
@@ -249,6 +252,7 @@ def random_pairs(like: Scenario, count: int, seed: int) -> str:
         for _ in range(count):
             start = [round(float(v), 2) for v in rng.uniform(-r, r, 2)]
             marker = [round(float(v), 2) for v in rng.uniform(-r, r, 2)] + [float(rng.choice(MARKER_HEIGHTS_M))]
-            lines += ["", f"[[settings.{name}.pairs]]", f"start = {start}", f"marker = {marker}",
-                      f"start_yaw_deg = {90 * int(rng.integers(4))}"]  # fmt: skip
+            yaw_deg = 90 * int(rng.integers(4))  # drawn for every setting, so the same seed draws the same pairs
+            lines += ["", f"[[settings.{name}.pairs]]", f"start = {start}", f"marker = {marker}"]
+            lines += [] if setting.yaw else [f"start_yaw_deg = {yaw_deg}"]
     return "\n".join(lines) + "\n"
