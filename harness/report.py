@@ -59,12 +59,27 @@ def write_csv(results: list[FlightResult], path: Path) -> None:
         writer.writerows(rows)
 
 
-def table(results: list[FlightResult], settings: list[str], configs: list[str]) -> str:
+def is_baseline(controller: str) -> bool:
+    """The PID (and its exploration mode): flies on the mocap measurement in every configuration, unlike the
+    paper's learnt controllers, which see only their configuration's streams."""
+    return controller in ("pid", "explore")
+
+
+def row_label(config: str, controller: str = "") -> str:
+    name = CONFIG_NAMES.get(config, config)
+    return f"PID on the mocap ({name} drone)" if is_baseline(controller) else name
+
+
+def table(results: list[FlightResult], settings: list[str], configs: list[str], controller: str = "") -> str:
+    """The paper's table; `controller` 'pid' labels the rows as the PID's and the paper's column as the paper's
+    learnt controller's, which is all the paper reports (it has no PID row)."""
+    paper_head = ("Paper's learnt controller, not a PID (rate, time, position, orientation)" if is_baseline(controller)
+                  else "Paper (rate, time, position, orientation)")  # fmt: skip
     lines = []
     for setting in settings:
         lines += [f"**{SETTING_TITLES.get(setting, setting)}**", "",
-                  "| Configuration | Success rate | Time [s] | Position [cm] | Orientation [deg] | Paper (rate, time, "
-                  "position, orientation) | Wall hits | Disarmed | Failed with an error |",
+                  f"| Configuration | Success rate | Time [s] | Position [cm] | Orientation [deg] | {paper_head} | "
+                  "Wall hits | Disarmed | Failed with an error |",
                   "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for config in configs:
             rs = [r for r in results if r.setting == setting and r.config == config]
@@ -76,7 +91,7 @@ def table(results: list[FlightResult], settings: list[str], configs: list[str]) 
             time_s = _mean_std([r.time_to_success_s for r in ok])
             position_cm = _mean_std([r.final_position_error_cm for r in ok])
             lines.append(
-                f"| {CONFIG_NAMES.get(config, config)} | {100 * len(ok) / len(rs):.0f}% ({len(ok)}/{len(rs)}) | "
+                f"| {row_label(config, controller)} | {100 * len(ok) / len(rs):.0f}% ({len(ok)}/{len(rs)}) | "
                 f"{time_s} | {position_cm} | {yaw} | {paper} | {sum(r.hit_wall for r in rs)} | "
                 f"{sum(r.disarmed for r in rs)} | {sum(bool(r.error) for r in rs)} |"
             )
@@ -204,9 +219,14 @@ def write_report(out: Path, results: list[FlightResult], scenario: Scenario, set
         "ground truth every 72 ms.",
         "",
         f"Command: `{command}` ({wall_s:.0f} s wall time)."
-        + ("" if controller in ("pid", "explore") else f" Goal trim: `{trim}` (`--trim off`: the policy alone)."),
+        + (
+            " The PID is a baseline, not the paper's method: it flies on the mocap measurement whatever the drone "
+            "configuration, and the paper reports no PID, so its column shows the paper's learnt controller."
+            if is_baseline(controller)
+            else f" Goal trim: `{trim}` (`--trim off`: the policy alone)."
+        ),
         "",
-        table(results, settings, configs),
+        table(results, settings, configs, controller),
         "![error over time](error_over_time.png)",
         "",
         "*Position (and orientation) error over time of the successful flights: mean, with one std shaded.*",
