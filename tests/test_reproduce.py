@@ -79,7 +79,8 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     assert "reproduce" in published["provenance"]["command"]
     for name, trim in (("eval_learnt", "auto"), ("eval_learnt_trim_off", "off"), ("eval_pid", None)):
         report = (out / name / "report.md").read_text()
-        assert "| MocapVel |" in report and (trim is None) == ("Goal trim" not in report)
+        row = "| MocapVel |" if trim is not None else "| PID on the mocap (MocapVel drone) |"
+        assert row in report and (trim is None) == ("Goal trim" not in report)
         assert trim is None or f"Goal trim: `{trim}`" in report
     stages = json.loads((out / "stages.json").read_text())
     assert list(stages) == ["collect_pid", "train_r0", "collect_r1", "train_r1", "select", "evaluate"]

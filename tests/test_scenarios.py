@@ -148,7 +148,7 @@ def test_evaluate_end_to_end_writes_the_report_with_every_figure(tmp_path):
     for r in rows:
         rrd = Path(r["recording"])
         assert rrd.is_file() and rrd.stat().st_size > 10_000
-    assert "| MocapVel | 100% (1/1) |" in report
+    assert "| PID on the mocap (MocapVel drone) | 100% (1/1) |" in report  # the PID flies on the mocap
 
 
 def test_comma_separated_options_take_every_named_item_and_refuse_naming_none(tmp_path, capsys):
