@@ -12,12 +12,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     where.add_argument("--tcp", type=int, metavar="PORT", help="serve MSP on 127.0.0.1:PORT (Betaflight SITL: 5761)")
     p.add_argument("--fc-config", metavar="TOML", help="a file with [fc] and/or [imu] tables")
     p.add_argument("--seed", type=int, help="IMU noise and bias seed (overrides [imu] seed)")
+    p.add_argument("--eeprom", metavar="FILE", help="the FC's saved settings (JSON), as SITL keeps eeprom.bin: "
+                   "loaded at boot when it exists, written by MSP_EEPROM_WRITE and the CLI's save")  # fmt: skip
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
+    if args.tcp is not None and not 0 <= args.tcp <= 65535:
+        print(f"flyhil fc: --tcp {args.tcp}: a TCP port is 0..65535", file=sys.stderr)
+        return 2
+    try:
+        return _run(args)
+    except (OSError, ValueError) as e:
+        print(f"flyhil fc: {e}", file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
+    import os
+
     from harness.fc.board import Board
     from harness.fc.config import FcConfig
+    from harness.fc.settings import Eeprom
     from harness.fc.transport import PtyPort, TcpPort
     from harness.imu.icm20602 import Icm20602Config
     from harness.sim import Sim, SimConfig, Start
@@ -35,10 +53,22 @@ def run(args: argparse.Namespace) -> int:
             imu_config = from_toml(Icm20602Config, args.fc_config, "imu")
     if args.seed is not None:
         imu_config = Icm20602Config(**{**imu_config.__dict__, "seed": args.seed})
-    port = PtyPort() if args.pty else TcpPort(args.tcp)
+    eeprom = Eeprom(args.eeprom)
+    eeprom.load()  # a bad file fails here, before the port opens
+    if args.pty:
+        port = PtyPort()
+    else:
+        try:
+            port = TcpPort(args.tcp)
+        except OSError as e:
+            raise OSError(f"cannot listen on 127.0.0.1:{args.tcp}: {os.strerror(e.errno) if e.errno else e}") from None
     sim = Sim(SimConfig(dt_s=0.0005))
     sim.reset(Start())
-    board = Board(sim, fc_config, imu_config, port)
+    try:
+        board = Board(sim, fc_config, imu_config, port, eeprom=eeprom)
+    except ValueError:
+        port.close()
+        raise
     if args.pty:
         print(f"flyhil fc: MSP on {port.path} ({fc_config.baudrate} baud nominal); Ctrl-C to stop", flush=True)
     else:
