@@ -129,8 +129,9 @@ class Cli:
             return "Enabled: " + " ".join(on) + "\r\n"
         remove = args.startswith("-")
         name = args[1:] if remove else args
+        exact = [i for i, n in enumerate(st.FEATURE_NAMES) if n and n.lower() == name.lower()]
         for i, n in enumerate(st.FEATURE_NAMES):
-            if n and n.lower().startswith(name.lower()):
+            if n and (i in exact or (not exact and n.lower().startswith(name.lower()))):
                 if remove:
                     s.features &= ~(1 << i)
                     return f"Disabled {n}\r\n"
@@ -178,10 +179,12 @@ class Cli:
     def _cmd_board_name(self, args: str) -> str:
         from harness.fc.msp import BOARD_NAME
 
-        return f"board_name {BOARD_NAME.decode()}\r\n" if not args else "###ERROR### Board information already set\r\n"
+        return _board_info_line("board_name", BOARD_NAME.decode(), args)
 
     def _cmd_manufacturer_id(self, args: str) -> str:
-        return "manufacturer_id \r\n" if not args else "###ERROR### Board information already set\r\n"
+        from harness.fc.msp import MANUFACTURER_ID
+
+        return _board_info_line("manufacturer_id", MANUFACTURER_ID.decode(), args)
 
     def _cmd_save(self, args: str) -> str:
         self.fc.save_settings()
@@ -229,7 +232,7 @@ class Cli:
             out.append(self._cmd_version("").rstrip("\r\n"))
             out.append("")
             out.append(self._cmd_board_name("").rstrip("\r\n"))
-            out.append("manufacturer_id ")
+            out.append(self._cmd_manufacturer_id("").rstrip("\r\n"))
             if what == "all" and diff:
                 out.append("\r\n# reset configuration to default settings\r\ndefaults nosave")
             out.append("\r\n# name")
@@ -266,6 +269,13 @@ class Cli:
 
     def _value_line(self, setting: st.Setting, value, prefix: str) -> str:
         return f"{prefix}{setting.name} = {setting.format(value)}\r\n"
+
+
+def _board_info_line(what: str, current: str, args: str) -> str:
+    """cliBoardName / cliManufacturerId: board information is set, so only its own value is taken."""
+    if args and args != current:
+        return f"###ERROR### {what} cannot be changed. Current value: '{current}'\r\n"
+    return f"{what} {current}\r\n"
 
 
 def _aux_line(i: int, m: ModeRange | None) -> str:
