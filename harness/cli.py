@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, ChildProcessError) as e:
+    except (ValueError, OSError, ChildProcessError) as e:  # OSError: any file an option names (missing, a folder)
         print(f"flyhil {args.command}: error: {e}", file=sys.stderr)
         return 2
 

@@ -32,8 +32,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from harness.collection import collect
+    from harness.commands.evaluate import check_checkpoint, check_controller_spec, check_out_dir
     from harness.randomisation import load_randomisation
     from learner.onboard.devices import load_device_config
+
+    check_controller_spec(args.controller)  # before the first episode, not in it
+    check_checkpoint(args.controller, [args.config], {args.yaw: args.yaw == "on"}, option="--yaw")
+    check_out_dir(args.out)
 
     randomisation = load_randomisation(args.randomise) if args.randomise else None
     devices = load_device_config(args.devices) if args.devices else None

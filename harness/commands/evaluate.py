@@ -44,6 +44,112 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
                         "every one is emulated")  # fmt: skip
 
 
+def check_controller_spec(spec: str, option: str = "--controller") -> None:
+    """'pid', 'explore', an importable package.module:Class or an existing checkpoint file; else one line."""
+    if spec in ("pid", "explore"):
+        return
+    if ":" in spec and not Path(spec).exists():
+        import importlib
+
+        module, _, name = spec.partition(":")
+        try:
+            getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError, ValueError) as e:
+            raise ValueError(f"{option} {spec!r}: {e}") from e
+        return
+    if not Path(spec).is_file():
+        raise ValueError(f"{option} {spec!r}: no such checkpoint file (or 'pid', 'explore', package.module:Class)")
+
+
+def config_obs_slices(config: str) -> dict[str, tuple[int, int]]:
+    """The observation layout the onboard loop assembles for a drone configuration (its own Preprocessor fed one
+    synthetic step), to hold a checkpoint's recorded layout against."""
+    import numpy as np
+
+    from learner.onboard.devices import layout_path
+    from learner.onboard.drivers.mocap_receiver import MocapSample
+    from learner.onboard.loop import LoopConfig, StepAssembly
+    from learner.onboard.streams import config_streams
+    from learner.onboard.tof_layout import read_layout
+    from learner.timing import STEP_S, SUB_ACTIONS, SUB_STEP_S
+
+    lidar = "lidar" in config_streams(config)
+    sensors = read_layout(layout_path("flyhil_quad_tof.toml")).sensors
+    steps = StepAssembly(LoopConfig(config=config), np.array([m.direction for m in sensors]) if lidar else None)
+    for j in range(SUB_ACTIONS):
+        t = (j + 1) * SUB_STEP_S
+        steps.mocap(t, MocapSample(t, (0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)))
+        steps.push("imu_attitude", t, [0.0, 0.0, 0.0])
+        steps.push("imu_acc", t, [0.0, 0.0, 1.0])
+    steps.push("battery", STEP_S, [16.0])
+    steps.push("lidar", STEP_S, [1.0] * len(sensors))
+    steps.marker(STEP_S, MocapSample(STEP_S, (0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)))
+    steps.observe(STEP_S)
+    return dict(steps.pre.slices)
+
+
+def check_checkpoint(spec: str, configs: list[str], yaw_by_setting: dict[str, bool], option: str = "--setting") -> None:
+    """A checkpoint against the drone configuration(s) and setting(s) it is to fly, before the first flight.
+
+    Every stream of its recorded observation layout must sit where the configuration's loop puts it (columns
+    added after the recording, at the end, the model does not read; anything else fails every step). A
+    checkpoint trained with yaw actuation off (its policy's yaw scale is 0: it never commands yaw) cannot fly
+    a yaw-active setting: that is an error. A yaw-on checkpoint may fly yaw off, where the drone
+    holds yaw itself."""
+    if spec in ("pid", "explore") or not Path(spec).is_file():
+        return
+    import torch
+
+    from learner.model.inputs import CHANNELS
+
+    try:
+        ckpt = torch.load(Path(spec), map_location="cpu", weights_only=True)
+        recorded = {k: tuple(v) for k, v in ckpt["obs_slices"].items()}
+        yaw_scale = float(ckpt["policy"]["scale"][CHANNELS.index("yaw")])
+    except Exception as e:  # not a controller checkpoint: one line, whatever torch raised
+        raise ValueError(f"--controller {spec!r}: not a controller checkpoint ({type(e).__name__}: {e})") from e
+    from learner.onboard.streams import CONFIGS
+
+    layouts = {c: config_obs_slices(c) for c in CONFIGS}
+    fits = {c: all(layout.get(k) == v for k, v in recorded.items()) for c, layout in layouts.items()}
+    trained_for = [c for c, ok in fits.items() if ok] or ["none of " + ", ".join(CONFIGS)]
+    width = max(stop for _, stop in recorded.values())
+    for config in configs:
+        if not fits[config]:
+            have = max(stop for _, stop in layouts[config].values())
+            raise ValueError(f"--controller {spec!r} was trained for --config {' or '.join(trained_for)} "
+                             f"({width} observation columns: {', '.join(recorded)}), not --config {config!r} "
+                             f"({have}: {', '.join(layouts[config])})")  # fmt: skip
+    for setting, yaw in yaw_by_setting.items():
+        if yaw and yaw_scale == 0.0:
+            raise ValueError(f"--controller {spec!r} was trained with yaw off (its policy never commands yaw), so it "
+                             f"cannot fly {option} {setting!r}, where yaw is active")  # fmt: skip
+
+
+def check_out_dir(path: Path, option: str = "--out") -> None:
+    """The output folder exists or can be made, and takes files: checked before any flight."""
+    import tempfile
+
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as e:
+        raise ValueError(f"{option} {str(path)!r}: cannot write there ({e.strerror or e})") from e
+
+
+def check_counts(args: argparse.Namespace) -> None:
+    """--workers, --pairs and --time-limit, each a clear line where it makes no sense."""
+    import math
+
+    if args.workers < 1:
+        raise ValueError(f"--workers {args.workers} must be at least 1")
+    if args.pairs is not None and args.pairs < 1:
+        raise ValueError(f"--pairs {args.pairs} must be at least 1")
+    if args.time_limit is not None and not (math.isfinite(args.time_limit) and 0 < args.time_limit <= 3600):
+        raise ValueError(f"--time-limit {args.time_limit!r} must be in (0, 3600] s")
+
+
 def comma_list(text: str, option: str) -> list[str]:
     """The items of a comma-separated option, stripped, empty ones dropped ("a, b," -> ["a", "b"]); none at all
     is an error, where it would otherwise plan no flights and write an empty report."""
@@ -64,6 +170,8 @@ def configs_of(args: argparse.Namespace) -> list[str]:
         if (args.trim, args.relative_position) not in (("auto", "auto"), ("off", "readout")):
             raise ValueError("--policy-alone sets --trim off and --relative-position readout: give neither")
         args.trim, args.relative_position = "off", "readout"
+    check_counts(args)
+    check_controller_spec(args.controller)
     if args.devices is not None:
         load_device_config(args.devices)  # a bad device file fails here, not in every worker
     try:  # a bad spec or file fails here, not in every flight
@@ -128,6 +236,10 @@ def run(args: argparse.Namespace) -> int:
     if args.time_limit is not None:
         scenario = replace(scenario, rules=replace(scenario.rules, time_limit_s=args.time_limit))
     settings = list(scenario.settings) if args.setting == "all" else comma_list(args.setting, "--setting")
+    check_checkpoint(
+        args.controller, configs, {s: scenario.settings[s].yaw for s in settings if s in scenario.settings}
+    )
+    check_out_dir(args.out)
     jobs = narrow(plan(scenario, settings, configs, args.controller, args.repeat, args.seed,
                        str(args.out / "recordings")), args)  # fmt: skip
     return fly_and_report(jobs, args, lambda results, wall: write_report(

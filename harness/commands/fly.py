@@ -49,6 +49,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from harness.cage import CageConfig
+    from harness.commands.evaluate import check_checkpoint, check_controller_spec
     from harness.flight import fly
     from harness.sim import Start
     from learner.onboard.control import ControlLimits
@@ -58,6 +60,12 @@ def run(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(args.seconds) and 0 < args.seconds <= 3600):
         raise ValueError(f"--seconds {args.seconds!r} must be in (0, 3600]")
+    check_controller_spec(args.controller)
+    check_checkpoint(args.controller, [args.config], {args.yaw: args.yaw == "on"}, option="--yaw")
+    goal_at = (args.goal[0], args.goal[1], args.goal[2] + HOVER_HEIGHT_M)
+    if not CageConfig().contains(goal_at):
+        raise ValueError(f"--goal {' '.join(map(str, args.goal))}: the hover point {goal_at} is outside the cage "
+                         f"{CageConfig().bounds}")  # fmt: skip
     if args.devices is not None and args.realtime:
         raise ValueError("--devices is for lockstep flights: --realtime writes the onboard process's own device file")
     devices = load_device_config(args.devices) if args.devices is not None else None

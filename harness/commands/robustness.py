@@ -7,6 +7,8 @@ from pathlib import Path
 
 from harness.commands.evaluate import (
     add_flight_options,
+    check_checkpoint,
+    check_out_dir,
     comma_list,
     command_line,
     configs_of,
@@ -46,6 +48,11 @@ def run(args: argparse.Namespace) -> int:
     configs = configs_of(args)
     files = fault_files(args.faults)
     settings = comma_list(args.setting, "--setting")
+    from harness.scenarios import load_scenario
+
+    yaw = {s: sc.settings[s].yaw for sc in map(load_scenario, files) for s in settings if s in sc.settings}
+    check_checkpoint(args.controller, configs, yaw)
+    check_out_dir(args.out)
     jobs = narrow(fault_jobs(files, settings, configs, args.controller, args.repeat, args.seed, None, args.time_limit),
                   args)  # fmt: skip
     return fly_and_report(jobs, args, lambda results, wall: write_robustness(

@@ -32,12 +32,24 @@ def add_preset_options(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from harness.commands.evaluate import check_out_dir
     from learner.training.train import TrainingDiverged, load_config, train
 
+    for option, value, least in (
+        ("--iterations", args.iterations, 1),
+        ("--agent-iterations", args.agent_iterations, 0),
+    ):
+        if value is not None and value < least:
+            raise ValueError(f"{option} {value} must be at least {least}")
+    if not Path(args.data).is_dir():
+        raise ValueError(f"--data {args.data!r}: no such folder")
     given = {"iterations": args.iterations, "agent_iterations": args.agent_iterations, "seed": args.seed,
              "device": args.device}  # fmt: skip
     overrides = parse_set(args.set) | {k: v for k, v in given.items() if v is not None}
     cfg = load_config(args.config, args.preset, overrides)
+    check_out_dir(Path(args.out))
     try:
         metrics = train(cfg, args.data, args.out)
     except TrainingDiverged as e:
