@@ -1,7 +1,8 @@
 """What a VL53L1X's optics see: a fan of rays over its 27 degree cone, cast into the cage, turned into a range,
 a status, a signal rate and a sigma.
 
-The cone is sampled by a centre ray and rings at 1/3, 2/3 and 3/3 of the half angle, with 8, 16 and 24 rays
+The cone is the receiving ROI's (ROI_CONFIG: 27 degrees for the full 16x16 SPADs, about 15 for 4x4, linear in
+between, per side), sampled by a centre ray and rings at 1/3, 2/3 and 3/3 of the half angle, with 8, 16 and 24 rays
 (each ring starts on the same azimuth, so every ring has rays at 0, 90, 180 and 270 degrees around the
 axis). The reported target is the nearest ray hit that returns enough light: the nearest surface inside
 the cone. (The real part reports the signal-weighted mean of its first histogram peak, so on a steeply
@@ -101,6 +102,32 @@ def cone_fan(fov_deg: float) -> np.ndarray:
             phi = 2 * math.pi * k / (8 * ring)
             rays.append((math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi), math.cos(theta)))
     return np.array(rays)
+
+
+ROI_FOV_4X4_DEG = 15.0  # ST's figure for the smallest ROI, against 27 degrees for the full 16x16
+
+
+def roi_fov_deg(full_fov_deg: float, spads: int) -> float:
+    """The receiving cone's full angle for an ROI `spads` wide: the full field of view at 16, 15/27 of it at 4,
+    linear in between (the two figures ST gives; the cone narrows with the SPADs that receive)."""
+    if spads >= 16:
+        return full_fov_deg
+    return full_fov_deg * (ROI_FOV_4X4_DEG + (spads - 4) * (27.0 - ROI_FOV_4X4_DEG) / 12) / 27.0
+
+
+def roi_fan(full_fov_deg: float, roi: tuple[int, int]) -> np.ndarray:
+    """The ray fan for an ROI (width along the sensor's x, height along its y): cone_fan's rings on an
+    elliptical cone whose half angles are each side's ROI angle; the full ROI gives cone_fan itself."""
+    wx, wy = (roi_fov_deg(full_fov_deg, n) for n in roi)
+    if wx == wy:
+        return cone_fan(wx)
+    fan = cone_fan(1.0)  # directions only: each ray's ring fraction and azimuth
+    theta = np.arctan2(np.hypot(fan[:, 0], fan[:, 1]), fan[:, 2]) / math.radians(0.5)  # ring fraction 0..1
+    phi = np.arctan2(fan[:, 1], fan[:, 0])
+    x = np.tan(theta * math.radians(wx) / 2) * np.cos(phi)
+    y = np.tan(theta * math.radians(wy) / 2) * np.sin(phi)
+    d = np.stack([x, y, np.ones_like(x)], axis=1)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
 def sensor_basis(axis: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from harness.cage import CageConfig
 from harness.i2c import EmulatedLines, I2CBus
 from harness.sim import Pose, SimState
 from harness.tof.layout import TofLayout, load_layout
-from harness.tof.model import Scene, TofModelConfig, cone_fan, range_once, sensor_basis
+from harness.tof.model import Scene, TofModelConfig, cone_fan, range_once, roi_fan, sensor_basis
 from harness.tof.vl53l1x import VL53L1X, Ranging, RangingSetup
 
 
@@ -48,6 +48,7 @@ class TofRing:
         self.scene = Scene(cage or CageConfig(), self.config)
         self._bus = bus
         self._fan = cone_fan(self.config.fov_deg)
+        self._fans = {(16, 16): self._fan}  # per ROI a ranging latched
         self._mount_pos = np.array([m.position_m for m in self.layout.sensors])
         self._mount_dir = np.array([m.direction for m in self.layout.sensors])
         self._rngs = [np.random.default_rng([seed, i]) for i in range(len(self.layout.sensors))]
@@ -80,11 +81,14 @@ class TofRing:
         rot = self._rotation
         return np.asarray(self._position, dtype=float) + rot @ self._mount_pos[i], rot @ self._mount_dir[i]
 
-    def rays(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """Sensor i's origin and its fan of ray directions in the cage frame."""
+    def rays(self, i: int, roi: tuple[int, int] = (16, 16)) -> tuple[np.ndarray, np.ndarray]:
+        """Sensor i's origin and its fan of ray directions in the cage frame, for a receiving ROI."""
         origin, axis = self.sensor_pose(i)
-        return origin, self._fan @ sensor_basis(axis)
+        fan = self._fans.get(roi)
+        if fan is None:
+            fan = self._fans[roi] = roi_fan(self.config.fov_deg, roi)
+        return origin, fan @ sensor_basis(axis)
 
     def _range(self, i: int, setup: RangingSetup) -> Ranging:
-        origin, dirs = self.rays(i)
+        origin, dirs = self.rays(i, setup.roi)
         return range_once(self.scene, origin, dirs, setup, self.offsets_mm[i], self._rngs[i])

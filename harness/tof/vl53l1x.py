@@ -56,6 +56,7 @@ class RangingSetup:
     budget_s: float
     sigma_thresh_mm: float  # RANGE_CONFIG__SIGMA_THRESH
     min_signal_mcps: float  # RANGE_CONFIG__MIN_COUNT_RATE_RTN_LIMIT_MCPS
+    roi: tuple[int, int] = (16, 16)  # ROI_CONFIG__USER_ROI_REQUESTED_GLOBAL_XY_SIZE: width, height in SPADs
 
 
 Measure = Callable[[RangingSetup], Ranging]
@@ -204,6 +205,7 @@ class VL53L1X:
             budget_s=R.timing_budget_s(regs),
             sigma_thresh_mm=R.u16(regs, R.RANGE_CONFIG__SIGMA_THRESH) / 4.0,
             min_signal_mcps=R.u16(regs, R.RANGE_CONFIG__MIN_COUNT_RATE_RTN_LIMIT_MCPS) / 128.0,
+            roi=R.roi_size(regs),
         )
         self._ranging_setup = setup
         self._ranging_end_s = t_s + setup.budget_s
