@@ -16,6 +16,11 @@ Numbers (datasheet DS-000176 front page, and choices where it gives none):
   accelerometer calibration).
 - temperature: a fixed die temperature (config), TEMP_OUT = (T - 25) * 326.8.
 Every draw comes from one seeded generator: the same seed gives the same chip, sample for sample.
+
+Output data rate (the data registers and DATA_RDY): FCHOICE_B != 0 runs the chip at 32 kHz and DLPF_CFG 0 or 7
+at 8 kHz, both faster than it is sampled here, so every sample is new data; DLPF_CFG 1..6 runs it at 1 kHz,
+divided by 1 + SMPLRT_DIV (the datasheet's SAMPLE_RATE = INTERNAL_SAMPLE_RATE / (1 + SMPLRT_DIV), which
+applies only there). Between output samples the filters run on, and the data registers and DATA_RDY hold.
 """
 
 from __future__ import annotations
@@ -141,6 +146,9 @@ class Icm20602:
             accel_every,
         )
         self._asleep = bool(r[PWR_MGMT_1] & 0x40)
+        divided = not r[GYRO_CONFIG] & 3 and 1 <= r[CONFIG] & 7 <= 6
+        self.output_rate_hz = 1000.0 / (1 + r[SMPLRT_DIV]) if divided else (32000.0 if r[GYRO_CONFIG] & 3 else 8000.0)
+        self._output_phase = 1.0  # the first sample after a configuration is output at once
         temp_raw = round((c.temperature_c - 25.0) * 326.8)  # in range for the part's -40..85 C
         r[TEMP_OUT_H : TEMP_OUT_H + 2] = temp_raw.to_bytes(2, "big", signed=True)
 
@@ -180,9 +188,18 @@ class Icm20602:
         """Take one sample: body rates (rad/s) and specific force (m/s^2), FLU axes at the chip."""
         if self._asleep:
             return
+        held = None
+        if self.output_rate_hz < self.sample_rate_hz:  # not every sample is an output sample
+            if self._output_phase >= 1.0 - 1e-9:
+                self._output_phase -= 1.0
+            else:
+                held = bytes(self.regs[ACCEL_XOUT_H : GYRO_XOUT_H + 6]), self.regs[INT_STATUS]
+            self._output_phase += self.output_rate_hz / self.sample_rate_hz
         if not self._sampler.sample(self.regs, gx, gy, gz, ax, ay, az):
             self._sampler.set_noise(self._rng.standard_normal((_NOISE_BLOCK, 6)))
             self._sampler.sample(self.regs, gx, gy, gz, ax, ay, az)
+        if held is not None:
+            self.regs[ACCEL_XOUT_H : GYRO_XOUT_H + 6], self.regs[INT_STATUS] = held
 
 
 class SpiDev:
