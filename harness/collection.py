@@ -84,6 +84,7 @@ class EpisodeJob:
     randomisation: RandomisationConfig | None
     goal_seconds: float = 0.0  # a learnt controller's mean hold per goal (GoalSchedule); 0: one goal
     devices: DeviceConfig | None = None  # the endpoints that are real; None: all emulated
+    sample: bool = False  # a learnt controller samples u ~ pi, seeded by the episode
 
 
 def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
@@ -100,7 +101,7 @@ def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
     overrides = draw(job.randomisation, flight_seed, nominal_inertia()) if job.randomisation else None
     loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=job.yaw_enabled))
     flight = fly(job.controller, loop_config, start, goal, job.episode_seconds, seed=flight_seed, on_step=on_step,
-                 overrides=overrides, devices=job.devices)  # fmt: skip
+                 overrides=overrides, devices=job.devices, sample=job.sample)  # fmt: skip
     meta = {"controller": job.controller, "fc": flight.fc_identity, "episode": job.index}
     if overrides is not None:
         meta["overrides"] = {k: v for k, v in asdict(overrides).items() if v is not None}
@@ -120,13 +121,14 @@ def collect(
     workers: int = 1,
     goal_seconds: float = 0.0,
     devices: DeviceConfig | None = None,
+    sample: bool = False,
 ) -> CollectionSummary:
     """Fly and record `minutes` of `controller` into folder `out`; episode names are `<prefix>-e0000`....
     With `randomisation`, each episode's airframe is drawn from its ranges (recorded in the episode's meta).
     With `goal_seconds`, a controller other than the explorer gets a new goal about that often (GoalSchedule).
     With `workers` > 1 the episodes fly in that many processes, and come out the same as in one; this process
     writes each one as it lands, so an interruption loses only the episodes in flight. `devices`: a device file's
-    config, which endpoints are real."""
+    config, which endpoints are real. `sample`: a learnt controller samples its actions (the paper's u ~ pi)."""
     if not (math.isfinite(minutes) and 0 < minutes <= 600):
         raise ValueError(f"minutes={minutes!r} must be in (0, 600]")
     if not 5 <= episode_seconds <= 600:
@@ -155,7 +157,7 @@ def collect(
             bar.update(steps_per_episode)
         else:
             jobs.append(EpisodeJob(name, i, config, controller, seed, prefix, episode_seconds, yaw_enabled,
-                                   randomisation, goal_seconds, devices))  # fmt: skip
+                                   randomisation, goal_seconds, devices, sample))  # fmt: skip
 
     def progress(record, window) -> None:  # returning nothing: the flight goes on
         bar.update(1)

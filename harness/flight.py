@@ -86,6 +86,7 @@ def fly(
     faults: Sequence[FaultSpec] = (),
     failsafe_s: float = 0.0,
     devices: DeviceConfig | None = None,
+    sample: bool = False,
 ) -> Flight:
     """Boot, arm, fly `controller` for `seconds` towards `goal` (7,: the pose to hover at, or that pose by the
     seconds flown), then land under PID and disarm. The goal marker the mocap sees lies `marker`, by default
@@ -94,7 +95,7 @@ def fly(
     `overrides` change the airframe for this flight; `faults` (harness/faults/) are seeded from `seed`. When
     the onboard loop gives up (a FlightError), the world runs on for `failsafe_s` so the FC's failsafe acts.
     `devices` (a device file, learner/onboard/devices.py) says which endpoints are real; by default every one
-    is the world's emulation."""
+    is the world's emulation. `sample`: a learnt controller samples its actions, seeded by `seed`."""
     wc = world_config or WorldConfig()
     wc = replace(wc, tof_enabled=loop_config.uses_tof)
     injector = Injector(faults, seed)
@@ -110,7 +111,7 @@ def fly(
     tof = (devices or DeviceConfig()).tof if loop_config.uses_tof else None
     layout = read_layout(layout_path(tof.layout)) if tof is not None else None
     trim = room_trim(loop_config.trim, wc, (tof.distance_mode, tof.timing_budget_ms) if tof is not None else None)
-    chosen = injector.wrap_controller(make_controller(controller, loop_config.limits, seed, trim, layout))
+    chosen = injector.wrap_controller(make_controller(controller, loop_config.limits, seed, trim, layout, sample))
     opened = open_devices(devices or DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
     loop = OnboardLoop(opened, LockstepClock(world), loop_config, chosen)
     try:

@@ -8,21 +8,23 @@ import math
 import shlex
 import sys
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
 
 from harness.collection import collect
+from harness.commands.reproduce import Pipeline
 from harness.evaluate import plan, run_all
 from harness.report import write_report
 from harness.scenarios import Scenario, load_scenario, random_pairs
+from learner.config import from_dict
 from learner.model.checkpoint import atomic_torch_save
 from learner.onboard.episode import read_index
 from learner.onboard.recorder import code_version
 from learner.paths import atomic_write
 from learner.timing import STEP_S
-from learner.training.presets import parse_set
+from learner.training.presets import composed, parse_set
 from learner.training.train import load_config, train
 
 
@@ -90,8 +92,16 @@ def best_round(scores: dict[int, dict]) -> int:
     return max(scores, key=rank)
 
 
+def schedule(args: argparse.Namespace) -> Pipeline:
+    """The schedule: Pipeline's defaults, the presets' [pipeline] tables, then the options given."""
+    raw = asdict(Pipeline()) | composed(args.config, args.preset).get("pipeline", {})
+    given = {k: v for k, v in vars(args).items() if k in raw and v is not None}
+    return from_dict(Pipeline, raw | given, f"--preset {args.preset} [pipeline]")
+
+
 def reproduce(args: argparse.Namespace) -> int:
     """`flyhil reproduce` (harness/commands/reproduce.py, which documents the stages), from its options."""
+    args = argparse.Namespace(**(vars(args) | asdict(schedule(args))))
     if not 0 < args.pid_minutes <= args.total_minutes:
         raise ValueError(f"--pid-minutes {args.pid_minutes} must be in (0, --total-minutes {args.total_minutes}]")
     given = {"iterations": args.iterations, "agent_iterations": args.agent_iterations}
@@ -104,6 +114,8 @@ def reproduce(args: argparse.Namespace) -> int:
         "iterations": max(1, round(first.iterations * args.round_fraction)),
         # A fresh policy and critic (warm_agent false) get the first round's whole controller budget.
         "agent_iterations": round(first.agent_iterations * (args.round_fraction if first.warm_agent else 1)),
+        # The carried-over policy and critic go on training beside the model from the round's first iteration.
+        "agent_start": 0 if first.warm_agent else first.agent_start,
         "kl_warmup": 1,
     }
     scenario = load_scenario(args.scenarios)
@@ -115,9 +127,10 @@ def reproduce(args: argparse.Namespace) -> int:
     stages = Stages(out / "stages.json")
     yaw = args.yaw == "on"
 
-    def collect_with(controller: str, minutes: float, prefix: str, episode_seconds: float, goal_seconds: float):
+    def collect_with(controller: str, minutes: float, prefix: str, episode_seconds: float, goal_seconds: float,
+                     sample: bool = False):  # fmt: skip
         return lambda: collect(data, args.config, minutes, controller, args.seed, episode_seconds, yaw, prefix,
-                               workers=args.workers, goal_seconds=goal_seconds)  # fmt: skip
+                               workers=args.workers, goal_seconds=goal_seconds, sample=sample)  # fmt: skip
 
     stages.run("collect_pid", collect_with("explore", args.pid_minutes, "pid", args.episode_seconds, 0.0))
     per_round = (args.total_minutes - args.pid_minutes) / max(args.rounds, 1)
@@ -131,7 +144,7 @@ def reproduce(args: argparse.Namespace) -> int:
         )
         if r < args.rounds and per_round > 0:
             rollout = collect_with(str(controllers[r]), per_round, f"policy{r + 1}", args.policy_episode_seconds,
-                                   args.policy_goal_seconds)  # fmt: skip
+                                   args.policy_goal_seconds, args.sample_policy)  # fmt: skip
             stages.run(f"collect_r{r + 1}", rollout)
     chosen = args.rounds
     if args.select_pairs > 0 and len(controllers) > 1:
@@ -154,13 +167,15 @@ def reproduce(args: argparse.Namespace) -> int:
     publish(controllers[chosen], model, data, "flyhil " + shlex.join(sys.argv[1:]), chosen)
 
     def evaluate() -> None:
-        # The learnt controller with its goal trim, its policy alone (the paper's method), and the PID.
-        for name, spec, trim in (("learnt", str(model), "auto"), ("learnt_trim_off", str(model), "off"),
-                                 ("pid", "pid", "auto")):  # fmt: skip
+        # The learnt controller with its goal trim, without it, its policy alone (no trim and no measured
+        # position: the paper's method), and the PID.
+        for name, spec, trim, relative in (("learnt", str(model), "auto", "auto"),
+                                           ("learnt_trim_off", str(model), "off", "auto"),
+                                           ("learnt_policy_alone", str(model), "off", "readout"),
+                                           ("pid", "pid", "auto", "auto")):  # fmt: skip
             recordings = str(out / f"eval_{name}" / "recordings")
-            jobs = [
-                replace(j, trim=trim) for j in plan(scenario, [setting], [args.config], spec, 1, args.seed, recordings)
-            ]
+            planned = plan(scenario, [setting], [args.config], spec, 1, args.seed, recordings)
+            jobs = [replace(j, trim=trim, relative_position=relative) for j in planned]
             t0 = time.perf_counter()
             results = run_all(jobs, args.workers)
             command = "flyhil " + shlex.join(sys.argv[1:])
@@ -171,7 +186,7 @@ def reproduce(args: argparse.Namespace) -> int:
     print(f"controller         {model}")
     print(
         f"reports            {out / 'eval_learnt' / 'report.md'} (learnt), {out / 'eval_learnt_trim_off'} "
-        f"(its policy alone), {out / 'eval_pid'} (PID)"
+        f"(no trim), {out / 'eval_learnt_policy_alone'} (its policy alone), {out / 'eval_pid'} (PID)"
     )
     print("stage wall times   " + ", ".join(f"{k} {v:.0f} s" for k, v in stages.done.items()))
     return 0

@@ -306,6 +306,10 @@ def test_a_relative_position_that_cannot_work_is_refused():
         TrimConfig(relative_position="gps")
     with pytest.raises(ValueError, match="relative_position 'mocap': its configuration sees no mocap"):
         with_readout("mocap", streams=("imu_attitude", "imu_acc"))
-    with pytest.raises(ValueError, match="relative_position 'readout': it has no relative goal"):
+    with pytest.raises(ValueError, match="relative_position 'mocap': it has no relative goal"):
         LearntController(*parts_of(trimmed(TrimConfig(source="off"))), DataConfig(), SLICES,
-                         trim=TrimConfig(source="off", relative_position="readout"))  # fmt: skip
+                         trim=TrimConfig(source="off", relative_position="mocap"))  # fmt: skip
+    # Without a relative goal nothing measured reaches the policy: "readout" (the policy alone) is what it flies.
+    alone = LearntController(*parts_of(trimmed(TrimConfig(source="off"))), DataConfig(), SLICES,
+                             trim=TrimConfig(source="off", relative_position="readout"))  # fmt: skip
+    assert alone.relative_position == "readout" and alone.readout is None

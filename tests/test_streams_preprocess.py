@@ -10,6 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from learner.model.inputs import obs_columns
+from learner.onboard.devices import layout_path
 from learner.onboard.preprocess import (
     BackwardDifference,
     LidarFilter,
@@ -17,11 +18,13 @@ from learner.onboard.preprocess import (
     lidar_velocity,
     mocap_position,
     normalise,
+    paired_velocity,
     rotation_6d,
     to_heading_frame,
     yaw_of,
 )
 from learner.onboard.streams import CONFIGS, STREAMS, StreamBuffer, assemble
+from learner.onboard.tof_layout import read_layout
 from learner.training.figures import column_index
 from learner.training.train import load_config
 
@@ -109,16 +112,39 @@ def test_lidar_moving_average_and_rate_by_hand():
     f = LidarFilter(n_sensors=1)
     for r in (1.0, 1.1, 1.2, 1.3):
         f([r])
-    filtered, rate = f([1.4])
+    filtered, rate, _ = f([1.4])
     assert filtered == pytest.approx([(1 * 1.0 + 2 * 1.1 + 3 * 1.2 + 4 * 1.3 + 5 * 1.4) / 15])
     assert rate == pytest.approx([0.4 / (4 * 0.072)])
+
+
+@given(st.floats(0.3, 2.5), st.floats(-0.5, 0.5))
+def test_the_filtered_signals_rate_is_a_ramps_slope_once_its_window_is_full(start_m, speed_mps):
+    """The paper's rates: backward differences of the moving average over its 5-reading window. On a ramp the
+    average lags but keeps the slope, so from the ninth reading on the rate is the ramp's speed exactly."""
+    f = LidarFilter(n_sensors=1)
+    for k in range(9):
+        *_, filtered_rate = f([start_m + speed_mps * 0.072 * k])
+    assert filtered_rate == pytest.approx([speed_mps], abs=1e-9)
 
 
 def test_lidar_invalid_reading_holds_the_last_valid_one():
     f = LidarFilter(n_sensors=2)
     f([1.0, 2.0])
-    filtered, _ = f([np.nan, 2.0])
+    filtered, *_ = f([np.nan, 2.0])
     assert filtered == pytest.approx([1.0, 2.0])
+
+
+@given(st.tuples(*[st.floats(-1.0, 1.0)] * 3))
+def test_the_paired_velocity_is_exact_on_the_drones_ring_and_averages_out_opposite_errors(v):
+    """Sensors of one axis (the same or the opposite way) averaged, then the axes fitted: the paper's velocity.
+    A rate error seen by a sensor and, mirrored, by its opposite one cancels in the pair's average."""
+    u = np.array([m.direction for m in read_layout(layout_path("flyhil_quad_tof.toml")).sensors])
+    v = np.array(v)
+    rates = -(u @ v)
+    assert paired_velocity(rates, u) == pytest.approx(v, abs=1e-9)
+    bias = np.zeros(len(u))
+    bias[[0, 4]] = 0.3  # both x sensors read 0.3 m/s too fast: the x pair's mean speed is unbiased
+    assert paired_velocity(rates + bias, u)[0] == pytest.approx(v[0], abs=1e-9)
 
 
 def test_lidar_velocity_from_opposite_and_same_facing_sensors():

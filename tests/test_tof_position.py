@@ -24,7 +24,7 @@ from harness.tof.vl53l1x import RangingSetup
 from harness.world import WorldConfig
 from learner.config import from_toml
 from learner.model.agent import AgentConfig, Policy
-from learner.model.inputs import ACT_DIM, GOAL_DIM
+from learner.model.inputs import ACT_DIM, GOAL_DIM, obs_columns
 from learner.model.vld import Filter
 from learner.onboard.controller import LearntController
 from learner.onboard.loop import LoopConfig
@@ -169,12 +169,13 @@ def lidar_hover(position, steps: int, seed: int = 0, velocity=(0.0, 0.0, 0.0)
     return out, pre.slices
 
 
-def lidar_controller(obs_width: int, slices, tof_layout=LAYOUT, source: str = "auto", still_mps: float | None = None
+def lidar_controller(slices, tof_layout=LAYOUT, source: str = "auto", still_mps: float | None = None
                      ) -> LearntController:  # fmt: skip
     torch.manual_seed(0)
-    filt = Filter(VLD_CFG, obs_dim=obs_width, act_dim=ACT_DIM)
-    policy = Policy(VLD_CFG.z_dim + VLD_CFG.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
     data = load_config("lidarvel").data
+    # The model's columns: the recorded observation also holds the paper's LiDAR velocity, which it does not see.
+    filt = Filter(VLD_CFG, obs_dim=len(obs_columns(slices, data.streams, data.imu_yaw)), act_dim=ACT_DIM)
+    policy = Policy(VLD_CFG.z_dim + VLD_CFG.s_dim, GOAL_DIM, AgentConfig(hidden=(16,)))
     trim = TrimConfig(source=source, still_mps=still_mps)
     return LearntController(filt, policy, data, slices, trim=trim, tof_layout=tof_layout)
 
@@ -186,7 +187,7 @@ def test_the_lidar_goal_trim_integrates_the_offset_the_ranges_measure_and_holds_
     trim holds through it."""
     offset = np.array([0.08, -0.05, 0.03])
     live, slices = lidar_hover(GOAL[:3] + offset, 30)
-    ctrl = lidar_controller(live[0].size, slices)
+    ctrl = lidar_controller(slices)
     assert ctrl.trim_source == "tof"
     ctrl.reset(GOAL)
     trims = []
@@ -205,7 +206,7 @@ def test_the_lidar_goal_trim_integrates_through_a_slow_drift_that_the_mocap_gate
     live, slices = lidar_hover(GOAL[:3] + np.array([-0.12, 0.05, 0.0]), 20, velocity=(0.15, 0.0, 0.0))
     trims = {}
     for still in (None, 0.1):
-        ctrl = lidar_controller(live[0].size, slices, still_mps=still)
+        ctrl = lidar_controller(slices, still_mps=still)
         ctrl.reset(GOAL)
         for obs in live:
             ctrl.act(obs, np.zeros((2, 8, 4), np.float32), GOAL)
@@ -216,10 +217,10 @@ def test_the_lidar_goal_trim_integrates_through_a_slow_drift_that_the_mocap_gate
 
 
 def test_a_tof_trim_needs_the_layout():
-    live, slices = lidar_hover(GOAL[:3], 1)
+    _, slices = lidar_hover(GOAL[:3], 1)
     with pytest.raises(ValueError, match="ToF layout"):
-        lidar_controller(live[0].size, slices, tof_layout=None, source="tof")
-    assert lidar_controller(live[0].size, slices, tof_layout=None).trim_source == "off"  # auto: nothing to use
+        lidar_controller(slices, tof_layout=None, source="tof")
+    assert lidar_controller(slices, tof_layout=None).trim_source == "off"  # auto: nothing to use
 
 
 def test_the_trim_and_its_room_load_from_the_onboard_programs_toml(tmp_path):

@@ -233,12 +233,7 @@ def test_configs_are_typed_and_a_typo_is_an_error(tmp_path):
         load_config("mocapvel", "nonsense")
     with pytest.raises(ValueError, match="configuration 'nonsense'"):
         load_config("nonsense")
-    assert (
-        load_config(
-            "mocapvel", overrides=parse_set(["agent.horizon=7", "vld.init_encoder=rnn"])
-        ).agent.horizon
-        == 7
-    )
+    assert load_config("mocapvel", overrides=parse_set(["agent.horizon=7", "vld.init_encoder=rnn"])).agent.horizon == 7
 
 
 def test_flyhil_train_writes_checkpoints_log_and_figure(data, tmp_path, capsys):

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from harness.commands.train import add_preset_options
@@ -30,7 +30,8 @@ from learner.onboard.streams import CONFIGS
 
 @dataclass(frozen=True)
 class Pipeline:
-    """The pipeline's schedule (the paper: about 10 minutes of PID flight, 30 in all); each an option of its own."""
+    """The pipeline's schedule (the paper: about 10 minutes of PID flight, 30 in all): these defaults, then a
+    preset's [pipeline] table (learner/configs/presets.toml), then the options given."""
 
     pid_minutes: float = 10.0
     total_minutes: float = 30.0
@@ -45,6 +46,7 @@ class Pipeline:
     round_fraction: float = 0.33
     select_pairs: int = 12  # drawn pairs (`flyhil pairs --seed select_seed`), none of the evaluations' pairs
     select_seed: int = 3
+    sample_policy: bool = False  # the learnt rounds fly the policy's mean action, not samples of it
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -53,27 +55,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", choices=sorted(CONFIGS), default="mocapvel")
     p.add_argument("--yaw", choices=("off", "on"), default="off")
     p.add_argument("--out", type=Path, required=True)
-    d = Pipeline()
-    p.add_argument("--pid-minutes", type=float, default=d.pid_minutes)
-    p.add_argument("--total-minutes", type=float, default=d.total_minutes)
-    p.add_argument("--episode-seconds", type=float, default=d.episode_seconds,
+    p.add_argument("--pid-minutes", type=float, default=None)
+    p.add_argument("--total-minutes", type=float, default=None)
+    p.add_argument("--episode-seconds", type=float, default=None,
                    help="length of one PID exploration episode")  # fmt: skip
-    p.add_argument("--policy-episode-seconds", type=float, default=d.policy_episode_seconds,
+    p.add_argument("--policy-episode-seconds", type=float, default=None,
                    help="length of one learnt-controller episode")  # fmt: skip
-    p.add_argument("--policy-goal-seconds", type=float, default=d.policy_goal_seconds,
+    p.add_argument("--policy-goal-seconds", type=float, default=None,
                    help="a learnt-controller episode gets a new goal about this often (0: one goal)")  # fmt: skip
-    p.add_argument("--rounds", type=int, default=d.rounds, help="learnt-controller collection rounds after the first")
+    p.add_argument("--rounds", type=int, default=None, help="learnt-controller collection rounds after the first")
     p.add_argument("--iterations", type=int, help="model iterations of the first training (default: the preset's)")
     p.add_argument("--agent-iterations", type=int, help="controller iterations of the first training (the preset's)")
-    p.add_argument("--round-fraction", type=float, default=d.round_fraction,
+    p.add_argument("--round-fraction", type=float, default=None,
                    help="a later round trains on for this fraction of the first one's model iterations")  # fmt: skip
     add_preset_options(p)
     p.add_argument("--scenarios", default="scenarios/fly_to_marker.toml")
-    p.add_argument("--select-pairs", type=int, default=d.select_pairs,
+    p.add_argument("--select-pairs", type=int, default=None,
                    help="drawn pairs each round's controller flies (0: the last)")  # fmt: skip
-    p.add_argument("--select-seed", type=int, default=d.select_seed, help="the seed that draws them")
+    p.add_argument("--select-seed", type=int, default=None, help="the seed that draws them")
+    p.add_argument("--sample-policy", action=argparse.BooleanOptionalAction, default=None,
+                   help="the learnt rounds sample u ~ pi (the paper) rather than fly the mean")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.epilog = "Schedule defaults: " + ", ".join(f"{k} {v}" for k, v in asdict(Pipeline()).items())
     p.set_defaults(func=run)
 
 

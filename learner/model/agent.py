@@ -39,6 +39,7 @@ class AgentConfig:
     # (the rest: uniform in the goal box). Uniform goals are mostly far away, where the squared-distance
     # reward's gradients dominate the actor's loss; near goals teach the settling (docs/experiments/harness-learner.md).
     near_goal_fraction: float = 0.0
+    value_nonpositive: bool = True  # V as -softplus(.), <= 0 as a discounted sum of the paper's rewards is
 
 
 class Policy(nn.Module):
@@ -85,8 +86,11 @@ class Value(nn.Module):
     def __init__(self, state_dim: int, goal_dim: int, cfg: AgentConfig):
         super().__init__()
         self.net = mlp(state_dim + 2 * SUB_ACTIONS * len(CHANNELS) + goal_dim, 1, cfg.hidden)
+        self.nonpositive = cfg.value_nonpositive
 
     def forward(self, state: Tensor, committed: Tensor, goal: Tensor) -> Tensor:
-        """-softplus(.) <= 0, as a discounted sum of the paper's rewards is: an unconstrained critic can drift
-        positive in states no data visits, and the actor, whose objective ends in V, would steer there."""
-        return -F.softplus(self.net(torch.cat([state, committed.flatten(1), goal], -1)).squeeze(-1))
+        """With `value_nonpositive`, -softplus(.) <= 0, as a discounted sum of the paper's rewards is: an
+        unconstrained critic can drift positive in states no data visits, and the actor, whose objective ends in
+        V, would steer there."""
+        v = self.net(torch.cat([state, committed.flatten(1), goal], -1)).squeeze(-1)
+        return -F.softplus(v) if self.nonpositive else v

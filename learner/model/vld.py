@@ -20,9 +20,9 @@ read-out velocity, both in the drone's heading frame, where roll and pitch act (
 `relative_yaw` also the yaw error to the goal, as its cosine and sine.
 
 Documented departures from the bare equations (the paper allows them; the reference code does the same):
-  * residual form: the mean is z + A_t z + B_t u rather than A_t z + B_t u, so an untrained model predicts
-    "nothing changes" instead of "everything decays to zero"; base matrices start at randn / (m n_z) and
-    carry an L1 penalty (weight `base_l1` in the loss table).
+  * residual form (`residual`, the paper preset turns it off): the mean is z + A_t z + B_t u rather than
+    A_t z + B_t u, so an untrained model predicts "nothing changes" instead of "everything decays to zero";
+    base matrices start at randn / (m n_z) and carry an L1 penalty (weight `base_l1` in the loss table).
   * C^(i) are diagonal variance vectors kept positive by a softplus; every variance is floored at VAR_FLOOR
     and capped at VAR_CEIL so precisions never divide by zero or overflow.
   * observations are clipped to +-OBS_CLIP before the networks: they are normalised to [-1, 1], so this
@@ -64,6 +64,10 @@ class VLDConfig:
     reward_head: str = "mlp"  # "mlp": r from (z, a, goal); "readout": the paper's formula on a readout of z
     relative_goal: bool = False  # policy and value also see the goal relative to the readout, heading frame
     relative_yaw: bool = False  # ... and the yaw error to the goal's yaw, as its cosine and sine
+    # The z transition's mean z + A_t z + B_t u (True), or the paper's A_t z + B_t u. A checkpoint without the
+    # key was trained residual.
+    residual: bool = True
+    reward_nonpositive: bool = True  # the "mlp" head's mean as -softplus(.), <= 0 as the paper's rewards are
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -154,12 +158,12 @@ class Filter(nn.Module):
         return self.s_trans(torch.cat([s, z, u], dim=-1))
 
     def z_trans(self, z: Tensor, s_next: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
-        """p(z_t | z_{t-1}, s_t, u_{t-1}): mean z + A_t z + B_t u, variance C_t, mixed by alpha_t(s_t)."""
+        """p(z_t | z_{t-1}, s_t, u_{t-1}): mean (z +) A_t z + B_t u, variance C_t, mixed by alpha_t(s_t)."""
         alpha = torch.sigmoid(self.alpha(s_next))
         az = torch.einsum("bm,bmi->bi", alpha, torch.einsum("mij,bj->bmi", self.A, z))
         bu = torch.einsum("bm,bmi->bi", alpha, torch.einsum("mij,bj->bmi", self.B, u))
         var = (alpha @ F.softplus(self.C) + VAR_FLOOR).clamp(max=VAR_CEIL)
-        return z + az + bu, var
+        return (z + az + bu if self.cfg.residual else az + bu), var
 
     def initial(self, x: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
         """q(h | first window): (mean_h, var_h) from x, u of shape (B, init_window, .)."""
@@ -240,12 +244,14 @@ class VLD(nn.Module):
 
     def reward_dist(self, z: Tensor, a: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
         """The "mlp" head's mean and variance of p(r | z, a, goal), (..., ). The paper's reward is a sum of
-        negative squares, so its mean is -softplus(.) <= 0: an unconstrained head can extrapolate to positive
-        rewards in imagined states no flight visited, and the policy would chase them into the walls."""
+        negative squares; with `reward_nonpositive` the mean is -softplus(.) <= 0, since an unconstrained head
+        can extrapolate to positive rewards in imagined states no flight visited, and the policy would chase
+        them into the walls."""
         if self.cfg.reward_head != "mlp":
             raise ValueError(f"reward_head {self.cfg.reward_head!r} has no reward variance; use reward_mean")
         mean, var = self.reward(torch.cat([z, a, goal], dim=-1))
-        return -torch.nn.functional.softplus(mean.squeeze(-1)), var.squeeze(-1)
+        mean = mean.squeeze(-1)
+        return (-torch.nn.functional.softplus(mean) if self.cfg.reward_nonpositive else mean), var.squeeze(-1)
 
     def readout(self, z: Tensor) -> Tensor | None:
         """The readout head's truth features of z (None for the "mlp" head). An imagined step needs them for

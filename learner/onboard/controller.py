@@ -89,8 +89,8 @@ class LearntController:
         relative = trim.relative_position
         if relative == "auto":
             relative = "mocap" if readout is not None and not unusable["mocap"] else "readout"
-        elif readout is None or unusable[relative]:
-            why = "it has no relative goal (its model has no relative_goal)" if readout is None else unusable[relative]
+        elif relative == "mocap" and (readout is None or unusable["mocap"]):
+            why = "it has no relative goal (its model has no relative_goal)" if readout is None else unusable["mocap"]
             raise ValueError(f"relative_position {relative!r}: {why}")
         self.relative_position = relative
         self.locator = TofLocator(tof_layout, trim.room) if source == "tof" else None
@@ -115,8 +115,9 @@ class LearntController:
         obs_step, committed, goal = np.asarray(obs_step), np.asarray(committed), np.asarray(goal)
         if committed.shape != (2, SUB_ACTIONS, len(CHANNELS)) or goal.shape != (7,):
             raise ValueError(f"committed {committed.shape} must be (2, 8, 4) and goal {goal.shape} (7,)")
-        if obs_step.shape != (self.obs_width,):
-            raise ValueError(f"obs_step has shape {obs_step.shape}, expected ({self.obs_width},) as recorded")
+        # Columns the preprocessor added after the recording (at the end) are not the model's to read.
+        if obs_step.ndim != 1 or obs_step.shape[0] < self.obs_width:
+            raise ValueError(f"obs_step has shape {obs_step.shape}, expected at least ({self.obs_width},) as recorded")
         committed = np.clip(np.nan_to_num(committed), -1.0, 1.0).astype(np.float32)
         x = torch.from_numpy(np.nan_to_num(obs_step[self.columns]).astype(np.float32))[None]
         delay = self.data.action_delay

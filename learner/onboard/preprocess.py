@@ -129,7 +129,9 @@ class BackwardDifference:
 
 
 class LidarFilter:
-    """The paper's LiDAR processing: 5-reading weighted moving average and backward-difference rates.
+    """The LiDAR processing: a 5-reading weighted moving average, and backward-difference rates over the same
+    window, of the raw readings (`rates`, the harness learner's) and of the filtered signal (`filtered_rates`,
+    the paper's).
 
     A reading that is not finite (the sensor gave no valid range) is replaced by the sensor's last valid
     one, or the maximum range if it never had one.
@@ -137,19 +139,44 @@ class LidarFilter:
 
     def __init__(self, n_sensors: int = 24, max_range_m: float = LIMITS["lidar_range_m"][1]) -> None:
         self._readings: deque[np.ndarray] = deque(maxlen=len(WMA_WEIGHTS))
+        self._filtered: deque[np.ndarray] = deque(maxlen=len(WMA_WEIGHTS))
         self._last_valid = np.full(n_sensors, max_range_m)
 
-    def __call__(self, ranges_m) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, ranges_m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(filtered, rates, filtered_rates), each (n_sensors,)."""
         r = np.asarray(ranges_m, dtype=np.float64)
         r = np.where(np.isfinite(r), r, self._last_valid)
         self._last_valid = r
         self._readings.append(r)
-        window = np.stack(self._readings)
-        # Until five readings exist, the oldest one stands in for the missing ones.
-        window = np.concatenate([np.repeat(window[:1], len(WMA_WEIGHTS) - len(window), axis=0), window])
+        window = _padded(self._readings)
         filtered = WMA_WEIGHTS @ window
-        rates = (window[-1] - window[0]) / ((len(WMA_WEIGHTS) - 1) * STEP_S)
-        return filtered, rates
+        self._filtered.append(filtered)
+        span = (len(WMA_WEIGHTS) - 1) * STEP_S
+        smooth = _padded(self._filtered)
+        return filtered, (window[-1] - window[0]) / span, (smooth[-1] - smooth[0]) / span
+
+
+def _padded(history: deque) -> np.ndarray:
+    """The history as a full window: until five values exist, the oldest one stands in for the missing ones."""
+    window = np.stack(history)
+    return np.concatenate([np.repeat(window[:1], len(WMA_WEIGHTS) - len(window), axis=0), window])
+
+
+def paired_velocity(rates: np.ndarray, directions: np.ndarray, cos_tol: float = 0.98) -> np.ndarray:
+    """The paper's LiDAR velocity: the rates of sensors pointing the same or the opposite way averaged into one
+    speed along their common axis (rate_i = -(u_i . v)), then the Cartesian velocity that best fits those
+    axes' speeds. directions: (n, 3) unit boresights, body frame."""
+    u = np.asarray(directions, dtype=np.float64)
+    rates = np.asarray(rates, dtype=np.float64)
+    axes, speeds, left = [], [], list(range(len(u)))
+    while left:
+        axis = u[left[0]]
+        group = [i for i in left if abs(u[i] @ axis) >= cos_tol]
+        speeds.append(np.mean([-rates[i] * np.sign(u[i] @ axis) for i in group]))
+        axes.append(axis)
+        left = [i for i in left if i not in group]
+    v, *_ = np.linalg.lstsq(np.array(axes), np.array(speeds), rcond=None)
+    return v
 
 
 def lidar_velocity(rates: np.ndarray, directions: np.ndarray) -> np.ndarray:
@@ -188,12 +215,13 @@ class Preprocessor:
                 v = to_heading_frame(s["mocap_velocity"], yaw)
                 parts.append(("mocap_velocity", normalise(v, *LIMITS["velocity_mps"])))
         if "lidar" in s:
-            filtered, rates = self._lidar(s["lidar"][-1])
+            filtered, rates, filtered_rates = self._lidar(s["lidar"][-1])
             parts.append(("lidar", normalise(filtered, *LIMITS["lidar_range_m"])))
             parts.append(("lidar_rate", normalise(rates, *LIMITS["lidar_rate_mps"])))
             if self.config == "lidarvel":
                 v = lidar_velocity(rates, self.lidar_directions)
                 parts.append(("lidar_velocity", normalise(v, *LIMITS["velocity_mps"])))
+                paired = paired_velocity(filtered_rates, self.lidar_directions)
         if "compass" in s:
             parts.append(("compass", normalise(s["compass"], *LIMITS["yaw_rad"])))
         if "imu_attitude" in s:
@@ -204,6 +232,9 @@ class Preprocessor:
             parts.append(("imu_acc", normalise(s["imu_acc"], *LIMITS["acc_g"])))
         if "battery" in s:
             parts.append(("battery", normalise(s["battery"][-1], *LIMITS["battery_v"])))
+        if "lidar" in s and self.config == "lidarvel":
+            # Last, so that the columns before it are where the models trained without it read them.
+            parts.append(("lidar_pair_velocity", normalise(paired, *LIMITS["velocity_mps"])))
         flat = [(name, np.asarray(x, dtype=np.float32).reshape(-1)) for name, x in parts]
         self.slices, start = {}, 0
         for name, x in flat:

@@ -70,7 +70,7 @@ class TrimConfig:
 
 
 def make_controller(spec: str, limits: ControlLimits, seed: int, trim: TrimConfig | None = None,
-                    tof_layout: TofLayout | None = None) -> Controller:  # fmt: skip
+                    tof_layout: TofLayout | None = None, sample: bool = False) -> Controller:  # fmt: skip
     """The controller for the loop's slot (learner.onboard.controller.Controller), from its spec:
     'pid' (fly to the goal), 'explore' (the PID chasing random targets), 'package.module:Class' (any class
     with the Controller methods, built without arguments) or the path of a learnt controller's checkpoint.
@@ -84,4 +84,4 @@ def make_controller(spec: str, limits: ControlLimits, seed: int, trim: TrimConfi
         return getattr(importlib.import_module(module), name)()
     from learner.onboard.controller import load_controller  # torch, only for a learnt controller
 
-    return load_controller(spec, seed=seed, trim=trim, tof_layout=tof_layout)
+    return load_controller(spec, sample=sample, seed=seed, trim=trim, tof_layout=tof_layout)

@@ -46,6 +46,21 @@ def overlay(name: str, table: dict[str, dict[str, Any]], seen: tuple[str, ...] =
     return merge(out, raw)
 
 
+def composed(config: str, preset: str) -> dict[str, Any]:
+    """The overlay of the drone configuration, then of each comma-separated preset (or TOML file) left to right;
+    a preset's `configurations.<config>` table lands after the rest of it. A `pipeline` table (the schedule of
+    `flyhil reproduce`) stays in the result for the harness to take out."""
+    tables = presets()
+    if config not in tables["configurations"]:
+        raise ValueError(f"configuration {config!r}: one of {sorted(tables['configurations'])}")
+    out = dict(tables["configurations"][config])
+    for name in filter(None, (n.strip() for n in preset.split(","))):
+        over = overlay(name, tables["presets"])
+        per = over.pop("configurations", {})
+        out = merge(merge(out, over), per.get(config, {}))
+    return out
+
+
 def parse_set(items: list[str]) -> dict[str, Any]:
     """`--set agent.horizon=10 data.window=60` as nested overrides; each value is read as TOML (a bare word that
     is not TOML is a string)."""

@@ -42,7 +42,7 @@ from learner.timing import SUB_ACTIONS
 from learner.training.figures import column_index, plot_predictions
 from learner.training.imagination import actor_gradients, agent_losses, polyak
 from learner.training.losses import LossWeights, gaussian_nll, model_loss, prediction_errors, readout_loss
-from learner.training.presets import merge, overlay, presets
+from learner.training.presets import composed, merge
 from learner.training.windows import Windows, estimate_action_delay, split_episodes
 
 
@@ -78,12 +78,8 @@ class TrainConfig:
 def resolve(config: str = "mocapvel", preset: str = "default", overrides: dict[str, Any] | None = None) -> dict:
     """The training config as a plain tree: the typed defaults, the drone configuration's overlay, each of the
     comma-separated `preset` names (or TOML files) left to right, then `overrides`."""
-    tables = presets()
-    if config not in tables["configurations"]:
-        raise ValueError(f"configuration {config!r}: one of {sorted(tables['configurations'])}")
-    raw = merge(dataclasses.asdict(TrainConfig()), tables["configurations"][config])
-    for name in filter(None, preset.split(",")):
-        raw = merge(raw, overlay(name.strip(), tables["presets"]))
+    over = {k: v for k, v in composed(config, preset).items() if k != "pipeline"}
+    raw = merge(dataclasses.asdict(TrainConfig()), over)
     return json.loads(json.dumps(merge(raw, overrides or {})))  # tuples as lists, as a TOML file has them
 
 
