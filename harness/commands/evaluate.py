@@ -1,4 +1,10 @@
-"""`flyhil evaluate`: fly a controller through a scenario file's start/goal pairs and write the report."""
+"""`flyhil evaluate`: fly a controller through a scenario file's start/goal pairs and write the report.
+
+Before the first flight a checkpoint is held against --config and --setting (here and in robustness, fly and
+collect): its recorded observation layout must be what the configuration assembles, and one trained with yaw
+off (its policy's yaw scale is 0) is refused on a yaw-active setting. Both are errors naming the checkpoint
+and the option; a yaw-on checkpoint may fly yaw off, where the drone holds its yaw.
+"""
 
 from __future__ import annotations
 

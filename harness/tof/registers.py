@@ -92,8 +92,11 @@ _STATIC_DEFAULTS = bytes.fromhex(
     "00 20 0b 00 00 02 0a 21"  # 0x45..0x4C
     "00 00 05 00 00 00 00 c8"  # 0x4D..0x54
     "00 00 38 ff 01 00 08 00"  # 0x55..0x5C
-    # 0x5D..0x64: long mode; timeout words A 0x01CC, B 0x01F1, as in ST's ULD default configuration block. Its
-    # GetTimingBudgetInMs reads A alone, and 0x01CC is its long-mode 100 ms: the part's default is 100 ms.
+    # 0x5D..0x64: long mode; timeout words A 0x01CC, B 0x01F1, as in ST's ULD default configuration block. ST's
+    # GetTimingBudgetInMs reads A alone, and 0x01CC is its long-mode 100 ms: the part's default is 100 ms. Not a
+    # ULD table pair, so timing_budget_s decodes it as phase A + B + guard, 85.7 ms: kept so, as the onboard
+    # driver's SensorInit ranges once at this default and the committed LiDAR flights depend on its length
+    # (docs/devices.md, known divergences).
     "00 01 cc 0f 01 f1 0d 01"
     "68 00 80 08 b8 00 00 00"  # 0x65..0x6C
     "00 0f 89 00 00 00 00 00"  # 0x6D..0x74: inter-measurement 0x00000F89, 100 ms (see RESULT__OSC_CALIBRATE_VAL)
@@ -126,7 +129,6 @@ ULD_BUDGETS_MS = {
     "short": {(0x001D, 0x0027): 15, (0x0051, 0x006E): 20, (0x00D6, 0x006E): 33, (0x01AE, 0x01E8): 50,
               (0x02E1, 0x0388): 100, (0x03E1, 0x0496): 200, (0x0591, 0x05C1): 500},
     "long": {(0x001E, 0x0022): 20, (0x0060, 0x006E): 33, (0x00AD, 0x00C6): 50, (0x01CC, 0x01EA): 100,
-             (0x01CC, 0x01F1): 100,  # the power-on default block's pair (GetTimingBudgetInMs: 100 ms)
              (0x02D9, 0x02F8): 200, (0x048F, 0x04A4): 500},
 }  # fmt: skip
 ROI_MIN_SPADS, ROI_MAX_SPADS = 4, 16  # the datasheet's programmable ROI, 4x4 to 16x16 SPADs
