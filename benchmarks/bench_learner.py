@@ -6,12 +6,14 @@ Prints one figure per line, each followed by a baseline measured in the same run
   tof_fix_ms              median ToF position fix of a hovering drone, as the LiDAR rows' goal trim makes one
                           every step (learner.onboard.tof_position); baseline: the onboard step above
   model_iters_per_s       model updates (ELBO + reward, backprop through 40 steps, Adam) at batch 64;
-                          baseline: a deterministic GRU of the same width trained on the same windows
+                          baselines: today's implementation before the speed work (benchmarks/reference.py),
+                          and a deterministic GRU of the same width trained on the same windows
   controller_iters_per_s  actor + critic updates (filter pass, the preset's 25 imagined steps, both optimisers) at
                           batch 128;
-                          baseline: the same with a 1-step horizon
+                          baselines: the implementation before the speed work, and the same with a 1-step horizon
+The rates are medians over --rounds rounds of --repeats updates each, new and baseline alternating.
 
-    python benchmarks/bench_learner.py [--repeats N]
+    python benchmarks/bench_learner.py [--repeats N] [--rounds K] [--threads T]
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ import argparse
 import copy
 import dataclasses
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -38,6 +42,9 @@ from learner.training.synthetic import flight, flights
 from learner.training.train import imagination_starts, load_config
 from learner.training.windows import Windows
 
+sys.path.insert(0, str(Path(__file__).parent))
+from reference import reference_filter
+
 
 def per_second(fn, repeats: int) -> float:
     fn()  # warm-up
@@ -45,6 +52,31 @@ def per_second(fn, repeats: int) -> float:
     for _ in range(repeats):
         fn()
     return repeats / (time.perf_counter() - t0)
+
+
+def alternating(fns: dict, repeats: int, rounds: int) -> dict[str, float]:
+    """Median rate of each function over `rounds` rounds, the functions alternating within each round, so a
+    load that comes and goes on a shared machine weighs on all of them alike."""
+    for fn in fns.values():
+        fn()  # warm-up
+    rates = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                fn()
+            rates[name].append(repeats / (time.perf_counter() - t0))
+    return {name: statistics.median(r) for name, r in rates.items()}
+
+
+def reference(fn):
+    """fn run with today's implementation before the speed work (benchmarks/reference.py)."""
+
+    def wrapped():
+        with reference_filter():
+            fn()
+
+    return wrapped
 
 
 def onboard_ms(model: VLD, policy: Policy, data, obs_slices, steps: int = 500) -> tuple[float, float]:
@@ -89,9 +121,11 @@ def tof_fix_ms(steps: int = 300) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=None, help="default: the preset's, as `flyhil train` runs")
     args = ap.parse_args()
     cfg = load_config("mocapvel")
-    threads = cfg.threads  # as `flyhil train` runs: one thread was the faster for these small networks
+    threads = args.threads or cfg.threads  # one thread was the faster for these small networks
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     eps = flights(4, steps=400)
@@ -129,8 +163,10 @@ def main() -> None:
         loss.backward()
         gru_opt.step()
 
-    model_rate, gru_rate = per_second(model_step, args.repeats), per_second(gru_step, args.repeats)
-    print(f"model_iters_per_s {model_rate:.2f}  baseline_gru_iters_per_s {gru_rate:.2f}  (batch {cfg.model_batch})")
+    r = alternating({"new": model_step, "today": reference(model_step), "gru": gru_step}, args.repeats, args.rounds)
+    print(f"model_iters_per_s {r['new']:.2f}  baseline_today_iters_per_s {r['today']:.2f}  "
+          f"ratio {r['new'] / r['today']:.2f}  baseline_gru_iters_per_s {r['gru']:.2f}  "
+          f"(batch {cfg.model_batch}, {threads} threads)")  # fmt: skip
 
     opt_policy = torch.optim.Adam(policy.parameters(), cfg.agent.policy_lr)
     opt_value = torch.optim.Adam(value.parameters(), cfg.agent.value_lr)
@@ -148,10 +184,11 @@ def main() -> None:
         opt_value.step()
         polyak(target, value, agent_cfg.target_rate)
 
-    rate = per_second(lambda: agent_step(cfg.agent.horizon), args.repeats)
-    rate_1 = per_second(lambda: agent_step(1), args.repeats)
+    full = lambda: agent_step(cfg.agent.horizon)  # noqa: E731
+    r = alternating({"new": full, "today": reference(full), "h1": lambda: agent_step(1)}, args.repeats, args.rounds)
     print(
-        f"controller_iters_per_s {rate:.2f}  baseline_horizon1_iters_per_s {rate_1:.2f}  "
+        f"controller_iters_per_s {r['new']:.2f}  baseline_today_iters_per_s {r['today']:.2f}  "
+        f"ratio {r['new'] / r['today']:.2f}  baseline_horizon1_iters_per_s {r['h1']:.2f}  "
         f"(batch {cfg.agent.batch}, horizon {cfg.agent.horizon}, {threads} threads)"
     )
 

@@ -87,6 +87,7 @@ def fly(
     failsafe_s: float = 0.0,
     devices: DeviceConfig | None = None,
     sample: bool = False,
+    fc_board: Callable | None = None,
 ) -> Flight:
     """Boot, arm, fly `controller` for `seconds` towards `goal` (7,: the pose to hover at, or that pose by the
     seconds flown), then land under PID and disarm. The goal marker the mocap sees lies `marker`, by default
@@ -95,12 +96,13 @@ def fly(
     `overrides` change the airframe for this flight; `faults` (harness/faults/) are seeded from `seed`. When
     the onboard loop gives up (a FlightError), the world runs on for `failsafe_s` so the FC's failsafe acts.
     `devices` (a device file, learner/onboard/devices.py) says which endpoints are real; by default every one
-    is the world's emulation. `sample`: a learnt controller samples its actions, seeded by `seed`."""
+    is the world's emulation. `sample`: a learnt controller samples its actions, seeded by `seed`.
+    `fc_board`: the World's FC board factory (harness.fc_sitl.backend.sitl_factory: Betaflight's SITL)."""
     wc = world_config or WorldConfig()
     wc = replace(wc, tof_enabled=loop_config.uses_tof)
     injector = Injector(faults, seed)
     overrides = injector.overrides(overrides, mass_properties(load_airframe(wc.sim.airframe).components).mass_kg)
-    world = World(wc, start, seed=seed, overrides=overrides)
+    world = World(wc, start, seed=seed, overrides=overrides, board=fc_board)
     if callable(goal):
         goal = marker_follows(goal, world)
     else:

@@ -41,6 +41,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--trim", choices=TRIM_SOURCES, default="auto", help="a learnt controller's goal trim")
     p.add_argument("--realtime", action="store_true", help="onboard stack in its own process, wall-clock time")
+    p.add_argument("--backend", choices=("emulated", "sitl"), default="emulated",
+                   help="the flight controller: the emulated Betaflight 3.5.7, or its SITL build (lockstep)")  # fmt: skip
+    p.add_argument("--sitl", metavar="PATH", help="the Betaflight 3.5.7 SITL binary (default: $FLYHIL_SITL)")
     p.add_argument("--devices", type=Path, metavar="TOML",
                    help="a device file naming the real endpoints (lockstep); default: all emulated")  # fmt: skip
     p.set_defaults(func=run)
@@ -66,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
     if not CageConfig().contains(goal_at):
         raise ValueError(f"--goal {' '.join(map(str, args.goal))}: the hover point {goal_at} is outside the cage "
                          f"{CageConfig().bounds}")  # fmt: skip
+    if args.backend == "sitl" and args.realtime:
+        raise ValueError("--backend sitl flies in lockstep (the time shim); --realtime is for the emulated FC")
     if args.devices is not None and args.realtime:
         raise ValueError("--devices is for lockstep flights: --realtime writes the onboard process's own device file")
     devices = load_device_config(args.devices) if args.devices is not None else None
@@ -82,7 +87,13 @@ def run(args: argparse.Namespace) -> int:
         final = np.array(summary["final_position_m"])
         steps, fc = summary["steps"], summary["fc"]
     else:
-        flight = fly(args.controller, loop_config, start, goal, args.seconds, args.seed, devices=devices)
+        fc_board = None
+        if args.backend == "sitl":
+            from harness.fc_sitl.backend import sitl_factory
+
+            fc_board = sitl_factory(args.sitl)
+        flight = fly(args.controller, loop_config, start, goal, args.seconds, args.seed, devices=devices,
+                     fc_board=fc_board)  # fmt: skip
         final, steps, fc = flight.records[-1].position, len(flight.records), flight.fc_identity
     wall = time.perf_counter() - t0
     target = goal[:3]

@@ -177,19 +177,37 @@ class Filter(nn.Module):
         zs = self.init_t(h)
         return zs[..., : self.cfg.z_dim], zs[..., self.cfg.z_dim :]
 
+    def transition(self) -> Transition:
+        """The z transition's parameters arranged for batched steps; computed once per pass (see Transition)."""
+        nz, m = self.cfg.z_dim, self.cfg.bases
+        # A is (m, i, j) with z_t[i] = sum_m alpha_m sum_j A[m, i, j] z[j]: as (j, m * i), z @ A_flat is every
+        # base's A^(m) z at once, in one matrix product; the same for B and u.
+        a_flat = self.A.permute(2, 0, 1).reshape(nz, m * nz)
+        b_flat = self.B.permute(2, 0, 1).reshape(self.act_dim, m * nz)
+        return Transition(a_flat, b_flat, F.softplus(self.C), self.alpha.weight, self.alpha.bias, self.cfg.residual)
+
     def prior_step(
-        self, z: Tensor, s: Tensor, u: Tensor, generator: torch.Generator | None = None, mean_only: bool = False
+        self,
+        z: Tensor,
+        s: Tensor,
+        u: Tensor,
+        generator: torch.Generator | None = None,
+        mean_only: bool = False,
+        trans: Transition | None = None,
     ) -> tuple[Tensor, Tensor]:
-        """One open-loop step of the generative transition: (z_t, s_t, u_t) -> (z_{t+1}, s_{t+1})."""
+        """One open-loop step of the generative transition: (z_t, s_t, u_t) -> (z_{t+1}, s_{t+1}). `trans`:
+        `transition()`, where the caller steps many times with the same parameters (imagination)."""
         s_mean, s_var = self.s_prior(z, s, u)
         s_next = s_mean if mean_only else sample(s_mean, s_var, generator)
-        z_mean, z_var = self.z_trans(z, s_next, u)
+        trans = self.transition() if trans is None else trans
+        z_mean, z_var = trans.step(z, s_next, trans.mix_u(u))
         return (z_mean if mean_only else sample(z_mean, z_var, generator)), s_next
 
     def filter_step(
         self, z: Tensor, s: Tensor, u: Tensor, meas: tuple[Tensor, Tensor, Tensor, Tensor], mean_only: bool = False
     ) -> dict[str, Tensor]:
-        """Fuse the transition prior from (z_{t-1}, s_{t-1}, u_{t-1}) with q_meas of x_t."""
+        """Fuse the transition prior from (z_{t-1}, s_{t-1}, u_{t-1}) with q_meas of x_t: one step as the drone
+        runs it (LearntController), with `z_trans`; `run` computes the same, batched over the window."""
         mz, vz, ms, vs = meas
         s_prior = self.s_prior(z, s, u)
         s_post = fuse(*s_prior, ms, vs)
@@ -199,25 +217,99 @@ class Filter(nn.Module):
         z_next = z_post[0] if mean_only else sample(*z_post)
         return {"z": z_next, "s": s_next, "z_post": z_post, "z_prior": z_prior, "s_post": s_post, "s_prior": s_prior}
 
+    def filter_window(self, x: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """The onboard start: the state means (z, s) after a window (B, T, .), from q(h)'s mean and then
+        `filter_step` by `filter_step`, the drone's arithmetic to the bit. `run(x, u, mean_only=True)` gives the
+        same to float tolerance."""
+        u = u.clamp(-1.0, 1.0)
+        z, s = self.start(self.initial(x[:, : self.cfg.init_window], u[:, : self.cfg.init_window])[0])
+        meas = self.measure(x)
+        for t in range(1, x.shape[1]):
+            step = self.filter_step(z, s, u[:, t - 1], tuple(m[:, t] for m in meas), mean_only=True)
+            z, s = step["z"], step["s"]
+        return z, s
+
     def run(self, x: Tensor, u: Tensor, mean_only: bool = False) -> dict[str, Tensor]:
         """Filter whole windows: x (B, T, D), u (B, T, U) with u[:, t] driving t -> t+1. Returns time-stacked
         samples z, s (B, T, .), the posterior/prior parameters for t >= 1 (B, T-1, .) and q(h). Controls are
-        clipped to their normalised range [-1, 1]."""
+        clipped to their normalised range [-1, 1].
+
+        The same steps as `filter_step`, arranged for speed: everything that does not depend on the state
+        (the measurements' precisions, the controls' share of the s network's first layer and of every B^(i) u)
+        is computed for all steps at once, time-major, and handed to the steps by `unbind` (whose backward is
+        one stack, where indexing's is a zero-filled tensor per step)."""
         u = u.clamp(-1.0, 1.0)
-        h_mean, h_var = self.initial(x[:, : self.cfg.init_window], u[:, : self.cfg.init_window])
+        cfg = self.cfg
+        nz, ns = cfg.z_dim, cfg.s_dim
+        h_mean, h_var = self.initial(x[:, : cfg.init_window], u[:, : cfg.init_window])
         z, s = self.start(h_mean if mean_only else sample(h_mean, h_var))
-        meas = self.measure(x)
-        zs, ss, steps = [z], [s], []
-        for t in range(1, x.shape[1]):
-            step = self.filter_step(z, s, u[:, t - 1], tuple(m[:, t] for m in meas), mean_only)
-            z, s = step["z"], step["s"]
+        zs, ss = [z], [s]
+        # Measurements of x_1.. and the controls u_0.. that drive the steps, time-major (T-1, B, .).
+        mean, var = self.meas(x[:, 1:].transpose(0, 1).clamp(-OBS_CLIP, OBS_CLIP))
+        prec = 1.0 / var
+        weighted = mean * prec
+        u_steps = u[:, :-1].transpose(0, 1)
+        lin = [layer for layer in self.s_trans.net if isinstance(layer, nn.Linear)]
+        first_sz = lin[0].weight[:, : ns + nz].t()
+        first_u = F.linear(u_steps, lin[0].weight[:, ns + nz :], lin[0].bias)
+        trans = self.transition()
+        mixed_u = trans.mix_u(u_steps)
+        shift = self.s_trans.var_shift
+        rows = zip(prec[..., :nz].unbind(0), weighted[..., :nz].unbind(0), prec[..., nz:].unbind(0),
+                   weighted[..., nz:].unbind(0), first_u.unbind(0), mixed_u.unbind(0), strict=True)  # fmt: skip
+        z_post_m, z_post_v, z_prior_m, z_prior_v = [], [], [], []
+        s_post_m, s_post_v, s_prior_m, s_prior_v = [], [], [], []
+        for pz, wz, ps, ws, fu, mu in rows:
+            # p(s_t | s_{t-1}, z_{t-1}, u_{t-1}): the s network, its first layer's control share precomputed.
+            h = torch.addmm(fu, torch.cat([s, z], -1), first_sz)
+            for layer in lin[1:]:
+                h = F.linear(h.relu(), layer.weight, layer.bias)
+            sm, raw = h.chunk(2, dim=-1)
+            sv = bounded_var(raw + shift)
+            # fused with q_meas(s_t | x_t) (`fuse`, the measurement's side precomputed)
+            prior_prec = 1.0 / sv
+            spv = 1.0 / (prior_prec + ps)
+            spm = spv * (sm * prior_prec + ws)
+            s = spm if mean_only else sample(spm, spv)
+            zm, zv = trans.step(z, s, mu)
+            prior_prec = 1.0 / zv
+            zpv = 1.0 / (prior_prec + pz)
+            zpm = zpv * (zm * prior_prec + wz)
+            z = zpm if mean_only else sample(zpm, zpv)
             zs.append(z)
             ss.append(s)
-            steps.append(step)
+            for lst, v in ((z_post_m, zpm), (z_post_v, zpv), (z_prior_m, zm), (z_prior_v, zv), (s_post_m, spm),
+                           (s_post_v, spv), (s_prior_m, sm), (s_prior_v, sv)):  # fmt: skip
+                lst.append(v)
         out = {"z": torch.stack(zs, 1), "s": torch.stack(ss, 1), "h": (h_mean, h_var)}
-        for key in ("z_post", "z_prior", "s_post", "s_prior"):
-            out[key] = tuple(torch.stack([st[key][i] for st in steps], 1) for i in range(2))
+        for key, (lm, lv) in (("z_post", (z_post_m, z_post_v)), ("z_prior", (z_prior_m, z_prior_v)),
+                              ("s_post", (s_post_m, s_post_v)), ("s_prior", (s_prior_m, s_prior_v))):  # fmt: skip
+            out[key] = (torch.stack(lm, 1), torch.stack(lv, 1))
         return out
+
+
+class Transition:
+    """The z transition p(z_t | z_{t-1}, s_t, u_{t-1}) arranged for batched steps (`Filter.transition`): the
+    same mean (z +) A_t z + B_t u and variance C_t as `Filter.z_trans`, with every base's A^(i) z in one
+    matrix product and the mixing by alpha_t in one batched one, and B^(i) u (`mix_u`) computed apart, for all
+    steps at once where the controls are known."""
+
+    def __init__(self, a_flat: Tensor, b_flat: Tensor, c: Tensor, alpha_w: Tensor, alpha_b: Tensor, residual: bool):
+        self.a_flat, self.b_flat, self.c, self.alpha_w, self.alpha_b = a_flat, b_flat, c, alpha_w, alpha_b
+        self.residual = residual
+        self.m, self.nz = c.shape
+
+    def mix_u(self, u: Tensor) -> Tensor:
+        """(..., U) -> (..., m * z): every base's B^(i) u."""
+        return u @ self.b_flat
+
+    def step(self, z: Tensor, s_next: Tensor, mixed_u: Tensor) -> tuple[Tensor, Tensor]:
+        """(mean, var) of z_t from z_{t-1} (B, Z), s_t (B, S) and `mix_u(u_{t-1})` (B, m * Z)."""
+        alpha = torch.sigmoid(F.linear(s_next, self.alpha_w, self.alpha_b))
+        per_base = torch.addmm(mixed_u, z, self.a_flat).view(-1, self.m, self.nz)
+        delta = torch.bmm(alpha.unsqueeze(1), per_base).squeeze(1)
+        var = (alpha @ self.c + VAR_FLOOR).clamp(max=VAR_CEIL)
+        return (z + delta if self.residual else delta), var
 
 
 class VLD(nn.Module):

@@ -201,8 +201,7 @@ class LearntController:
         delay, w = self.data.action_delay, self.filter.cfg.init_window
         x = torch.stack(self.window_obs)[None]  # (1, W, D)
         u = torch.from_numpy(np.stack(self.window_acts[1 - delay : 1 - delay + w]))[None]  # u_k = actions[k-delay]
-        out = self.filter.run(x, u, mean_only=True)
-        self.z, self.s = out["z"][:, -1], out["s"][:, -1]
+        self.z, self.s = self.filter.filter_window(x, u)
         self.window_obs, self.window_acts = [], []
 
 

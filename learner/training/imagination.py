@@ -43,6 +43,7 @@ def imagine(
     rollout."""
     rewards, kl = [], 0.0
     flt: Filter = model.filter
+    trans = flt.transition()  # the z transition's parameters arranged once for the rollout's steps
     for _ in range(horizon):
         feat = model.readout(z)
         mean, std = policy.distribution(torch.cat([z, s], -1), committed, model.goal_inputs(z, goal, feat))
@@ -50,7 +51,7 @@ def imagine(
         kl = kl + kl_normal(mean, std**2, torch.zeros_like(mean), torch.ones_like(std)).mean() / horizon
         rewards.append(model.reward_mean(z, committed[:, 1].flatten(1), goal, feat))
         u = committed[:, 1 - action_delay].flatten(1)  # the control that drives z_t -> z_{t+1}
-        z, s = flt.prior_step(z, s, u)
+        z, s = flt.prior_step(z, s, u, trans=trans)
         committed = torch.stack([committed[:, 1], a_next], 1)
     return torch.stack(rewards), z, s, committed, kl
 
