@@ -54,15 +54,16 @@ def _free_udp_port() -> int:
 class World:
     def __init__(self, config: WorldConfig | None = None, start: Start | None = None, seed: int = 0,
                  mocap_port: int | None = None, fc_port: SerialPort | None = None,
-                 overrides: Overrides | None = None) -> None:  # fmt: skip
+                 overrides: Overrides | None = None, board: Callable[..., Board] | None = None) -> None:  # fmt: skip
         """fc_port: the FC's UART as a pty or TCP port for an onboard stack in another process; by default an
         in-process pipe clocked by the sim (`endpoints().serial`). overrides: this flight's airframe changes,
-        applied before the devices are built (an inertia change reloads the JSBSim model)."""
+        applied before the devices are built (an inertia change reloads the JSBSim model). board: makes the FC
+        board from (sim, fc config, imu config), by default the emulated Board (harness/fc_sitl: the SITL's)."""
         c = config or WorldConfig()
         self.config = c
         self.sim = Sim(c.sim)
         self.sim.reset(start or Start(), overrides)
-        self.board = Board(self.sim, c.fc, replace(c.imu, seed=seed))
+        self.board = (board or Board)(self.sim, c.fc, replace(c.imu, seed=seed))
         self.pipe = LinkPipe(lambda: self.board.time_s, c.fc.baudrate) if fc_port is None else None
         self.board.fc.port = self.pipe.fc_port if fc_port is None else fc_port
         self.bus = I2CBus(c.i2c)
@@ -123,6 +124,8 @@ class World:
 
     def close(self) -> None:
         self._udp.close()
+        if hasattr(self.board, "close"):
+            self.board.close()
 
 
 class LockstepClock:

@@ -83,6 +83,9 @@ class TimePage:
     def __getitem__(self, name: str) -> int:
         return self._w[W[name]]
 
+    def set(self, name: str, value: int) -> None:
+        self._w[W[name]] = value
+
     @property
     def now_ns(self) -> int:
         return self._w[W["now"]]
