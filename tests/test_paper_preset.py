@@ -13,13 +13,7 @@ from learner.onboard.episode import save_episode
 from learner.training.synthetic import flights
 from learner.training.train import load_config, train
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_model_actor_and_critic_update_in_the_same_iterations_and_the_policy_flies_eight_sub_actions(tmp_path):

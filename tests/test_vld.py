@@ -15,14 +15,7 @@ from learner.model.reward import reward
 from learner.model.vld import VLD, Filter, VLDConfig, fuse, readout_reward, relative_goal, truth_features
 from learner.training.losses import LossWeights, beta_weights, gaussian_nll, kl_normal, model_loss
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny models run several times faster on one thread than on two (per-op threading overhead dominates)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 means = st.floats(-1e3, 1e3, allow_nan=False)

@@ -20,14 +20,7 @@ from learner.training.synthetic import flight, flights
 from learner.training.train import TrainingDiverged, load_config, train
 from learner.training.windows import Windows, split_episodes
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny models run several times faster on one thread than on two (per-op threading overhead dominates)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture
