@@ -301,10 +301,9 @@ def fit_reward(
     model: VLD, pool: dict[str, torch.Tensor], cfg: TrainConfig, rng: np.random.Generator, yaw_enabled: bool
 ) -> dict[str, float]:
     """Fit the reward head alone on the filtered pool, with goals relabelled and rewards recomputed from the
-    mocap truth: half uniform in the goal box, half within `near_goal_m` of the drone. The model phase's
-    relabelled goals are mostly far away, and there the head's error (about 0.15, a squared distance of
-    0.4 m) was as large as the reward differences that steer the last 30 cm, so the policy stopped short.
-    The filter is not touched; the z are posterior means. Returns the head's RMSE on near and far goals."""
+    mocap truth: half uniform in the goal box, half within `near_goal_m` of the drone, because the model
+    phase's relabelled goals are mostly far away (docs/experiments/harness-learner.md). The filter is not
+    touched; the z are posterior means. Returns the head's RMSE on near and far goals."""
     head = model.reward
     head.requires_grad_(True)
     opt = torch.optim.Adam(head.parameters(), cfg.model_lr)
