@@ -2,7 +2,9 @@
 naming each endpoint, and the code that opens them.
 
 Endpoints: the FC is a serial device path (/dev/ttyAMA0, a pty), "tcp:HOST:PORT", or "emulated"; the ToF
-ring is an I2C bus path (/dev/i2c-1) or "emulated", with BCM pins for its XSHUT lines; the mocap is
+ring is an I2C bus path (/dev/i2c-1) with BCM pins for its XSHUT lines, "tcp:HOST:PORT" (a bus served by
+another process, with its XSHUT lines on the same connection: learner/onboard/drivers/i2c_link.py), or
+"emulated"; the mocap is
 "udp:HOST:PORT" or "emulated". "emulated" endpoints are objects the harness hands over (EmulatedEndpoints),
 which offer the same APIs as the real ones: a byte link, an smbus2-like bus, output lines, a UDP port.
 Building the plan never opens anything; `open_devices` does.
@@ -51,7 +53,9 @@ class DeviceConfig:
     mocap: MocapEndpoint = field(default_factory=MocapEndpoint)
 
     def __post_init__(self) -> None:
-        if self.tof.bus != "emulated" and len(self.tof.xshut_pins) != 24:
+        if self.tof.bus.startswith("tcp:"):
+            _host_port(self.tof.bus, "tof.bus")
+        elif self.tof.bus != "emulated" and len(self.tof.xshut_pins) != 24:
             raise ValueError(f"tof.xshut_pins: 24 GPIO pins needed for a real bus, got {len(self.tof.xshut_pins)}")
         try:
             check_ranging(self.tof.distance_mode, self.tof.timing_budget_ms, self.tof.period_ms)
@@ -159,6 +163,14 @@ def open_devices(cfg: DeviceConfig, emulated: EmulatedEndpoints | None = None, t
             if emulated is None or emulated.i2c is None or emulated.xshut is None:
                 raise ValueError("tof.bus is 'emulated' but no emulated I2C bus and XSHUT lines were supplied")
             devices.i2c, devices.xshut, devices.sleep = emulated.i2c, emulated.xshut, emulated.sleep
+        elif cfg.tof.bus.startswith("tcp:"):
+            import time
+
+            from learner.onboard.drivers.i2c_link import I2cLink
+
+            devices.i2c = I2cLink(*_host_port(cfg.tof.bus, "tof.bus"))
+            devices.xshut = devices.i2c.lines()
+            devices.sleep = time.sleep
         else:
             import time
 
