@@ -48,6 +48,7 @@ class Job:
     trim: str = "auto"  # a learnt controller's goal trim source (learner.onboard.controller.TrimConfig)
     relative_position: str = "auto"  # and where its relative goal takes the position from (the same)
     devices: str | None = None  # a device file naming real endpoints; None: all emulated
+    realtime: bool = False  # the onboard program in its own process on the wall clock (harness/realtime.py)
 
 
 @dataclass
@@ -71,11 +72,12 @@ class FlightResult:
     t_s: list[float] = field(default_factory=list)
     position_error_m: list[float] = field(default_factory=list)
     yaw_error_deg: list[float] = field(default_factory=list)
+    timing: dict = field(default_factory=dict)  # a real-time flight's wall-clock figures (the onboard summary's)
 
     def row(self) -> dict:
-        """The CSV row: everything but the time series."""
+        """The CSV row: everything but the time series (and a real-time flight's timing)."""
         d = asdict(self)
-        for key in ("t_s", "position_error_m", "yaw_error_deg"):
+        for key in ("t_s", "position_error_m", "yaw_error_deg", "timing"):
             d.pop(key)
         return d
 
@@ -93,6 +95,8 @@ def start_yaw_rad(pair: Pair, seed: int) -> float:
 
 
 def run_job(job: Job) -> FlightResult:
+    if job.realtime:
+        return run_job_realtime(job)
     scenario = load_scenario(job.scenario)
     setting = scenario.settings[job.setting]
     pair = setting.pairs[job.pair]
@@ -155,6 +159,60 @@ def run_job(job: Job) -> FlightResult:
         path = Path(job.record_dir) / f"{name}.rrd"
         recording.save(path)
         result.recording = str(path)
+    return result
+
+
+def run_job_realtime(job: Job) -> FlightResult:
+    """`run_job` with the onboard program in its own process on the wall clock (harness/realtime.py): the same
+    flight, judged the same way on the sim's truth every 72 ms, ended once its verdict is known. No rerun
+    recording (the loop's records stay in the onboard process); fault cases need the in-process injector."""
+    from harness.realtime import fly_realtime
+
+    if job.fault_case >= 0:
+        raise ValueError("--realtime flies fault-free scenarios only (fault injection wraps the in-process loop)")
+    scenario = load_scenario(job.scenario)
+    setting = scenario.settings[job.setting]
+    pair = setting.pairs[job.pair]
+    rules = replace(scenario.rules, time_limit_s=job.time_limit_s)
+    start_yaw = start_yaw_rad(pair, job.seed)
+    goal_position, goal_yaw = scenario.goal(setting, pair)
+    goal = np.array([*goal_position, math.cos(goal_yaw / 2), 0.0, 0.0, math.sin(goal_yaw / 2)])
+    result = FlightResult(job.setting, job.config, job.controller, pair.index, job.repeat, job.seed)
+    loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=setting.yaw),
+                             trim=TrimConfig(source=job.trim, relative_position=job.relative_position))  # fmt: skip
+
+    def arrays(truth):
+        return np.array([x[0] for x in truth]), np.array([x[1] for x in truth]), np.array([x[2] for x in truth])
+
+    def stop(truth) -> bool:
+        t, pos, yaw = arrays(truth)
+        outcome = judge(t, pos, yaw, goal_position, goal_yaw, rules, setting.yaw)
+        return outcome.success and outcome.done_at_s <= t[-1] + 1e-9
+
+    overrides = draw(load_randomisation(job.randomise), job.seed, nominal_inertia()) if job.randomise else None
+    start = Start(position_m=(*pair.start, None), rpy_rad=(0.0, 0.0, start_yaw))
+    flight = fly_realtime(job.controller, loop_config, start, goal, rules.time_limit_s, job.seed, marker=pair.marker,
+                          overrides=overrides, land=False, stop=stop, failsafe_s=FAILSAFE_S)  # fmt: skip
+    summary = flight.summary
+    if not summary.get("ok"):
+        result.error = f"onboard process: {summary.get('error')}".splitlines()[0][:300]
+    result.timing = {"timing": summary.get("timing", {}), "samples": summary.get("timing_samples", {}),
+                     "world_lag_s": flight.world_lag_s, "i2c": flight.i2c,
+                     "tof_faults": len(summary.get("tof_faults", []))}  # fmt: skip
+    truth = flight.truth
+    if truth:
+        t, pos, yaw = arrays(truth)
+        outcome = judge(t, pos, yaw, goal_position, goal_yaw, rules, setting.yaw)
+        pos_err, yaw_err = errors(pos, yaw, np.array(goal_position), goal_yaw)
+        result.success = outcome.success and not result.error
+        result.time_to_success_s = outcome.time_to_success_s
+        result.final_position_error_cm = outcome.final_position_error_cm
+        result.final_yaw_error_deg = outcome.final_yaw_error_deg
+        result.hit_wall = bool(max(x[3] for x in truth) > 1.0)
+        result.t_s, result.position_error_m = t.tolist(), pos_err.tolist()
+        result.yaw_error_deg = np.degrees(yaw_err).tolist()
+    # As in lockstep: the FC's arming when the flight ends, or after the failsafe time where the loop gave up.
+    result.disarmed = not (flight.world.board.fc.armed if result.error else flight.armed_at_end)
     return result
 
 

@@ -229,6 +229,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_flight_options(p)
     p.add_argument("--scenarios", default="scenarios/fly_to_marker.toml", help="scenario file")
     p.add_argument("--setting", default="all", help="setting(s) of the file, comma separated, or 'all'")
+    p.add_argument("--realtime", action="store_true",
+                   help="each flight with the onboard program in its own process on the wall clock, one at a time "
+                        "(no rerun recordings); adds the wall-clock figures (timing.md)")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -248,5 +251,23 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     jobs = narrow(plan(scenario, settings, configs, args.controller, args.repeat, args.seed,
                        str(args.out / "recordings")), args)  # fmt: skip
-    return fly_and_report(jobs, args, lambda results, wall: write_report(
-        args.out, results, scenario, settings, configs, args.controller, command_line(), wall, args.trim))  # fmt: skip
+    if args.realtime:
+        if args.devices is not None:
+            raise ValueError(
+                "--devices is for lockstep flights: --realtime writes the onboard process's own device file"
+            )
+        if any(j.fault_case >= 0 for j in jobs):
+            raise ValueError(f"--realtime flies fault-free scenarios only; {args.scenarios} has fault cases")
+        args.workers = 1  # one flight at a time: each is the wall clock's
+        jobs = [replace(j, realtime=True, record_dir=None) for j in jobs]
+
+    def write(results, wall):
+        report = write_report(args.out, results, scenario, settings, configs, args.controller, command_line(), wall,
+                              args.trim)  # fmt: skip
+        if args.realtime:
+            from harness.realtime import write_timing
+
+            write_timing(args.out, results)
+        return report
+
+    return fly_and_report(jobs, args, write)

@@ -3,18 +3,16 @@
 In lockstep (the default) the onboard loop runs in this process on the world's emulated endpoints, as fast
 as the CPU allows. With --realtime the onboard stack runs as a separate OS process (`python -m
 learner.onboard`, the program the drone runs), talking to this one only through a pty for the FC's UART and
-a UDP port for the motion capture: the "unchanged on the drone" claim, tested. The ToF ring's I2C bus does
-not cross processes, so --realtime flies the configurations without LiDAR.
+a UDP port for the motion capture and, for the LiDAR configurations, a TCP port serving the ToF ring's I2C bus
+and XSHUT lines (harness/i2c/server.py): the "unchanged on the drone" claim, tested. It prints the flight's
+wall-clock figures too (loop jitter, MSP round trip, stream ages, overruns).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -103,33 +101,38 @@ def run(args: argparse.Namespace) -> int:
     print(f"final position     x {final[0]:+.3f}  y {final[1]:+.3f}  z {final[2]:+.3f} m")
     print(f"error to target    {np.linalg.norm(final - target) * 100:.1f} cm (target 1 m above the marker)")
     print(f"wall time          {wall:.1f} s")
+    if args.realtime:
+        for line in timing_lines(summary):
+            print(line)
+        if summary.get("tof_faults"):
+            print(f"ToF faults         {len(summary['tof_faults'])}: {summary['tof_faults'][0]}")
     return 0
 
 
 def fly_realtime(args: argparse.Namespace, loop_config: LoopConfig, start: Start, goal: np.ndarray) -> dict:
-    from harness.fc.transport import PtyPort
-    from harness.world import World, WorldConfig
+    """The onboard program in its own process (harness/realtime.py); its JSON summary."""
+    from harness.realtime import fly_realtime as fly_in_process
 
-    if loop_config.uses_tof:
-        raise ValueError(f"--realtime flies configurations without LiDAR; {args.config!r} needs the I2C bus")
-    pty = PtyPort()
-    world = World(WorldConfig(tof_enabled=False), start, seed=args.seed, fc_port=pty)
-    world.set_marker(args.goal, goal[3:7])
-    with tempfile.TemporaryDirectory(prefix="flyhil-rt-") as tmp:
-        devices = Path(tmp) / "devices.toml"
-        devices.write_text(f'[fc]\nendpoint = "{pty.path}"\n\n[mocap]\nendpoint = "udp:127.0.0.1:{world.mocap_port}"\n')
-        cmd = [sys.executable, "-m", "learner.onboard", "--devices", str(devices), "--controller", args.controller,
-               "--config", args.config, "--seconds", str(args.seconds), "--yaw", args.yaw, "--seed", str(args.seed),
-               "--trim", args.trim, "--goal", *map(str, args.goal)]  # fmt: skip
-        child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-        try:
-            while child.poll() is None:
-                world.run_realtime(0.05)
-            out = child.stdout.read()
-        finally:
-            if child.poll() is None:
-                child.kill()
-            pty.close()
-            world.close()
-    lines = [line for line in out.splitlines() if line.startswith("{")]
-    return json.loads(lines[-1]) if lines else {"ok": False, "error": f"no summary (exit {child.returncode})"}
+    flight = fly_in_process(args.controller, loop_config, start, goal, args.seconds, args.seed)
+    if not flight.summary.get("ok") and flight.stderr.strip():
+        print(flight.stderr.strip()[-2000:], file=sys.stderr)
+    return flight.summary
+
+
+def timing_lines(summary: dict) -> list[str]:
+    """The wall-clock figures of a real-time flight's summary, one line each."""
+    t = summary.get("timing") or {}
+
+    def fig(key: str) -> str:
+        s = t.get(key) or {}
+        return f"p50 {s['p50']:.2f}  p99 {s['p99']:.2f}  max {s['max']:.2f} ms" if s.get("n") else "none"
+
+    lines = [f"loop period jitter {fig('period_jitter')}", f"tick lateness      {fig('tick_late')}",
+             f"step work          {fig('step_work')}", f"ToF read           {fig('tof_poll')}",
+             f"MSP round trip     {fig('msp_rtt')} (probe)",
+             f"MSP reply filed    {fig('msp_reply')} after its request",
+             f"MSP unanswered     {100 * t.get('msp_unanswered', 0.0):.1f} % of requests"]  # fmt: skip
+    lines += [f"age {k[4:]:<14} {fig(k)}" for k in t if k.startswith("age_")]
+    lines.append(f"overruns           {t.get('overruns', 0)} steps past the next tick, {t.get('missed_ticks', 0)} "
+                 "ticks woken a whole tick late")  # fmt: skip
+    return lines

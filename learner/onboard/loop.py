@@ -215,6 +215,9 @@ class OnboardLoop:
         if self.tof is not None:
             self.tof.boot()
             self.tof.start()
+            # The ring's bring-up asks nothing of the FC (on the wall clock it takes about half a second; in
+            # lockstep no loop time): the FC's silence counts from here.
+            self._last_reply_s = self.clock.now()
         return ident
 
     def arm(self) -> None:
