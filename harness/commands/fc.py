@@ -14,6 +14,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, help="IMU noise and bias seed (overrides [imu] seed)")
     p.add_argument("--eeprom", metavar="FILE", help="the FC's saved settings (JSON), as SITL keeps eeprom.bin: "
                    "loaded at boot when it exists, written by MSP_EEPROM_WRITE and the CLI's save")  # fmt: skip
+    p.add_argument("--backend", choices=("emulated", "sitl"), default="emulated",
+                   help="the emulated FC, or Betaflight 3.5.7's SITL build in lockstep with the sim, paced to the "
+                   "wall clock (docs/sitl.md)")  # fmt: skip
+    p.add_argument("--sitl", metavar="PATH", help="the Betaflight 3.5.7 SITL binary (default: $FLYHIL_SITL)")
     p.set_defaults(func=run)
 
 
@@ -65,7 +69,12 @@ def _run(args: argparse.Namespace) -> int:
     sim = Sim(SimConfig(dt_s=0.0005))
     sim.reset(Start())
     try:
-        board = Board(sim, fc_config, imu_config, port, eeprom=eeprom)
+        if args.backend == "sitl":
+            from harness.fc_sitl.backend import SitlBoard
+
+            board = SitlBoard(sim, fc_config, imu_config, port, binary=args.sitl)
+        else:
+            board = Board(sim, fc_config, imu_config, port, eeprom=eeprom)
     except ValueError:
         port.close()
         raise
@@ -80,4 +89,6 @@ def _run(args: argparse.Namespace) -> int:
         print("flyhil fc: stopped", flush=True)
     finally:
         port.close()
+        if hasattr(board, "close"):
+            board.close()
     return 0
