@@ -113,8 +113,15 @@ def run_job(job: Job) -> FlightResult:
     truth: list[tuple[float, tuple, float, float]] = []
     name = f"{job.setting}-{job.config}-pair{pair.index}-r{job.repeat}" + (
         f"-{Path(job.scenario).stem}{job.fault_case}" if case is not None else "")  # fmt: skip
-    recording = FlightRecording(name, success_radius_m=rules.success_radius_m) if job.record_dir else None
+    faults = case.faults if case else ()
+    radius = rules.success_radius_m
+    recording = FlightRecording(name, success_radius_m=radius, faults=faults) if job.record_dir else None
     state = {"world": None, "t0": None}
+
+    def on_world(world) -> None:
+        state["world"] = world
+        if recording is not None:
+            recording.attach_world(world)
 
     def on_step(record, window) -> bool:
         world = state["world"]
@@ -122,7 +129,7 @@ def run_job(job: Job) -> FlightResult:
         t0 = state["t0"] = record.t_s if state["t0"] is None else state["t0"]
         truth.append((record.t_s - t0, s.position_m, s.rpy_rad[2], s.wall_force_n))
         if recording is not None:
-            recording.log_step(record.t_s - t0, s, record, world.ring, goal, window)
+            recording.log_step(record.t_s - t0, record, window, s)
         t = np.array([x[0] for x in truth])
         outcome = judge(t, np.array([x[1] for x in truth]), np.array([x[2] for x in truth]), goal_position, goal_yaw,
                         rules, setting.yaw)  # fmt: skip
@@ -132,8 +139,8 @@ def run_job(job: Job) -> FlightResult:
     try:
         fly(job.controller, loop_config, Start(position_m=(*pair.start, None), rpy_rad=(0.0, 0.0, start_yaw)), goal,
             rules.time_limit_s, job.seed, on_step=on_step, land=False, marker=pair.marker,
-            on_world=lambda world: state.__setitem__("world", world), faults=case.faults if case else (),
-            failsafe_s=FAILSAFE_S, overrides=overrides,
+            on_world=on_world, faults=faults, failsafe_s=FAILSAFE_S, overrides=overrides,
+            on_loop=recording.attach_loop if recording is not None else None,
             devices=load_device_config(job.devices) if job.devices else None)  # fmt: skip
     except Exception as e:  # a controller that raises fails its own flight, never the run
         result.error = f"{type(e).__name__}: {e}".splitlines()[0][:300]

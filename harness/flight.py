@@ -87,6 +87,7 @@ def fly(
     failsafe_s: float = 0.0,
     devices: DeviceConfig | None = None,
     sample: bool = False,
+    on_loop: Callable[[OnboardLoop], None] | None = None,
     fc_board: Callable | None = None,
 ) -> Flight:
     """Boot, arm, fly `controller` for `seconds` towards `goal` (7,: the pose to hover at, or that pose by the
@@ -96,7 +97,8 @@ def fly(
     `overrides` change the airframe for this flight; `faults` (harness/faults/) are seeded from `seed`. When
     the onboard loop gives up (a FlightError), the world runs on for `failsafe_s` so the FC's failsafe acts.
     `devices` (a device file, learner/onboard/devices.py) says which endpoints are real; by default every one
-    is the world's emulation. `sample`: a learnt controller samples its actions, seeded by `seed`.
+    is the world's emulation. `sample`: a learnt controller samples its actions, seeded by `seed`. `on_loop` is
+    handed the onboard loop before it boots (a recording reads its streams and its controller's state).
     `fc_board`: the World's FC board factory (harness.fc_sitl.backend.sitl_factory: Betaflight's SITL)."""
     wc = world_config or WorldConfig()
     wc = replace(wc, tof_enabled=loop_config.uses_tof)
@@ -116,6 +118,8 @@ def fly(
     chosen = injector.wrap_controller(make_controller(controller, loop_config.limits, seed, trim, layout, sample))
     opened = open_devices(devices or DeviceConfig(), world.endpoints(), tof=loop_config.uses_tof)
     loop = OnboardLoop(opened, LockstepClock(world), loop_config, chosen)
+    if on_loop is not None:
+        on_loop(loop)
     try:
         identity, records = loop.mission(seconds, goal, on_step=on_step, land=land)
     except FlightError:
