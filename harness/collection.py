@@ -14,6 +14,7 @@ import time
 import zlib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -85,6 +86,7 @@ class EpisodeJob:
     goal_seconds: float = 0.0  # a learnt controller's mean hold per goal (GoalSchedule); 0: one goal
     devices: DeviceConfig | None = None  # the endpoints that are real; None: all emulated
     sample: bool = False  # a learnt controller samples u ~ pi, seeded by the episode
+    record_dir: str | None = None  # a rerun recording of the episode into this folder (harness/recording.py)
 
 
 def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
@@ -100,8 +102,24 @@ def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
         goal = GoalSchedule.draw(schedule_rng, job.episode_seconds, job.goal_seconds)
     overrides = draw(job.randomisation, flight_seed, nominal_inertia()) if job.randomisation else None
     loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=job.yaw_enabled))
-    flight = fly(job.controller, loop_config, start, goal, job.episode_seconds, seed=flight_seed, on_step=on_step,
-                 overrides=overrides, devices=job.devices, sample=job.sample)  # fmt: skip
+    hooks = {"on_step": on_step}
+    if job.record_dir is not None:
+        from harness.recording import FlightRecording
+
+        recording = FlightRecording(job.name)
+        t0: list[float] = []
+
+        def recorded(record, window) -> None:
+            t0[:] = t0 or [record.t_s]
+            recording.log_step(record.t_s - t0[0], record, window)
+            if on_step is not None:
+                on_step(record, window)
+
+        hooks = {"on_step": recorded, "on_world": recording.attach_world, "on_loop": recording.attach_loop}
+    flight = fly(job.controller, loop_config, start, goal, job.episode_seconds, seed=flight_seed,
+                 overrides=overrides, devices=job.devices, sample=job.sample, **hooks)  # fmt: skip
+    if job.record_dir is not None:
+        recording.save(Path(job.record_dir) / f"{job.name}.rrd")
     meta = {"controller": job.controller, "fc": flight.fc_identity, "episode": job.index}
     if overrides is not None:
         meta["overrides"] = {k: v for k, v in asdict(overrides).items() if v is not None}
@@ -122,13 +140,15 @@ def collect(
     goal_seconds: float = 0.0,
     devices: DeviceConfig | None = None,
     sample: bool = False,
+    record_dir: str | Path | None = None,
 ) -> CollectionSummary:
     """Fly and record `minutes` of `controller` into folder `out`; episode names are `<prefix>-e0000`....
     With `randomisation`, each episode's airframe is drawn from its ranges (recorded in the episode's meta).
     With `goal_seconds`, a controller other than the explorer gets a new goal about that often (GoalSchedule).
     With `workers` > 1 the episodes fly in that many processes, and come out the same as in one; this process
     writes each one as it lands, so an interruption loses only the episodes in flight. `devices`: a device file's
-    config, which endpoints are real. `sample`: a learnt controller samples its actions (the paper's u ~ pi)."""
+    config, which endpoints are real. `sample`: a learnt controller samples its actions (the paper's u ~ pi).
+    `record_dir`: each episode flown also leaves a rerun recording there, `<name>.rrd` (harness/recording.py)."""
     if not (math.isfinite(minutes) and 0 < minutes <= 600):
         raise ValueError(f"minutes={minutes!r} must be in (0, 600]")
     if not 5 <= episode_seconds <= 600:
@@ -157,7 +177,8 @@ def collect(
             bar.update(steps_per_episode)
         else:
             jobs.append(EpisodeJob(name, i, config, controller, seed, prefix, episode_seconds, yaw_enabled,
-                                   randomisation, goal_seconds, devices, sample))  # fmt: skip
+                                   randomisation, goal_seconds, devices, sample,
+                                   None if record_dir is None else str(record_dir)))  # fmt: skip
 
     def progress(record, window) -> None:  # returning nothing: the flight goes on
         bar.update(1)

@@ -25,6 +25,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--randomise", type=Path, help="domain randomisation TOML ([randomisation] ranges)")
     p.add_argument("--devices", type=Path, metavar="TOML",
                    help="a device file naming the real endpoints; by default every one is emulated")  # fmt: skip
+    p.add_argument("--record", type=Path, metavar="DIR",
+                   help="also write a rerun recording of each episode flown into DIR (<episode>.rrd)")  # fmt: skip
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="processes flying episodes side by side (default: all cores); same data")  # fmt: skip
     p.set_defaults(func=run)
@@ -39,12 +41,14 @@ def run(args: argparse.Namespace) -> int:
     check_controller_spec(args.controller)  # before the first episode, not in it
     check_checkpoint(args.controller, [args.config], {args.yaw: args.yaw == "on"}, option="--yaw")
     check_out_dir(args.out)
+    if args.record is not None:
+        check_out_dir(args.record, option="--record")
 
     randomisation = load_randomisation(args.randomise) if args.randomise else None
     devices = load_device_config(args.devices) if args.devices else None
     summary = collect(args.out, args.config, args.minutes, args.controller, args.seed, args.episode_seconds,
                       args.yaw == "on", randomisation=randomisation, workers=args.workers,
-                      goal_seconds=args.goal_seconds, devices=devices)  # fmt: skip
+                      goal_seconds=args.goal_seconds, devices=devices, record_dir=args.record)  # fmt: skip
     flown = summary.steps * STEP_S
     print(f"episodes written   {summary.written} to {args.out} ({summary.indexed} in its index)")
     print(f"flight recorded    {flown / 60:.2f} min, {summary.steps} steps of 72 ms")
@@ -52,4 +56,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"mean reward        {summary.mean_reward:.3f} per step")
     print(f"degraded episodes  {summary.degraded} (stale streams forced a hover or landing)")
     print(f"wall time          {summary.wall_s:.1f} s: {flown / max(summary.wall_s, 1e-9):.1f} x real time")
+    if args.record is not None:
+        print(f"recordings         {args.record}/<episode>.rrd (rerun FILE.rrd)")
     return 0
