@@ -45,15 +45,15 @@ def main() -> int:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    print("| controller | FC | success | mean time to success (s) | mean final error (cm) | per pair (cm) |")
+    print("| controller | FC | success | mean time to success (s) | mean final error, successes (cm) | per pair (cm) |")
     print("|---|---|---|---|---|---|")
     for controller in CONTROLLERS:
         for backend in ("emulated", "sitl"):
             rs = [r for r in rows if r["backend"] == backend and r["controller"] == controller]
             ok = [r for r in rs if r["success"]]
             tts = sum(r["time_to_success_s"] for r in ok) / len(ok) if ok else float("nan")
-            fe = [r["final_position_error_cm"] for r in rs if r["final_position_error_cm"] is not None]
-            per = " ".join(f"{x:.1f}" for x in fe)
+            fe = [r["final_position_error_cm"] for r in ok]  # NaN without success
+            per = " ".join(f"{r['final_position_error_cm']:.1f}" if r["success"] else "fail" for r in rs)
             print(f"| {controller} | {backend} | {len(ok)}/{len(rs)} | {tts:.2f} | {sum(fe) / max(1, len(fe)):.1f} "
                   f"| {per} |")  # fmt: skip
     return 0
