@@ -147,20 +147,32 @@ def fly_realtime(
                 server.close()
                 result.i2c = {"transactions": server.transactions, "wire_s": server.wire_s,
                               "late_s": server.late_s, "errors": server.errors[-5:]}  # fmt: skip
+            result.returncode = child.returncode
+            result.stderr = err_path.read_text()[-4000:]
+            lines = [line for line in out_path.read_text().splitlines() if line.startswith("{")]
+            if lines:
+                result.summary = json.loads(lines[-1])
+            else:
+                tail = result.stderr.strip().splitlines()[-1:] or [""]
+                result.summary = {"ok": False, "error": f"no summary (exit {child.returncode}): {tail[0][:300]}"}
+            if not result.summary.get("ok") and failsafe_s > 0:
+                world.run_until(world.time_s + failsafe_s)  # the FC's failsafe, its port still open
+            # Closed only now, and detached first: the FC must never write to a closed (and reused) descriptor.
+            world.board.fc.port = _Unplugged()
             pty.close()
-        result.returncode = child.returncode
-        result.stderr = err_path.read_text()[-4000:]
-        lines = [line for line in out_path.read_text().splitlines() if line.startswith("{")]
-        if lines:
-            result.summary = json.loads(lines[-1])
-        else:
-            tail = result.stderr.strip().splitlines()[-1:] or [""]
-            result.summary = {"ok": False, "error": f"no summary (exit {child.returncode}): {tail[0][:300]}"}
-    if not result.summary.get("ok") and failsafe_s > 0:
-        world.run_until(world.time_s + failsafe_s)
-    result.world = world
-    world.close()
+            result.world = world
+            world.close()
     return result
+
+
+class _Unplugged:
+    """The FC's UART once the pty is closed: nothing arrives, what it sends is lost."""
+
+    def poll(self) -> bytes:
+        return b""
+
+    def write(self, data: bytes) -> None:
+        pass
 
 
 def _step_until_exit(world: World, lock: threading.Lock, child: subprocess.Popen, stop, batch_s: float,
