@@ -1,8 +1,9 @@
 """Learner benchmark at the mocapvel preset's sizes (z 32, s 32, m 32, 128-wide MLPs), on the CPU.
 
 Prints one figure per line, each followed by a baseline measured in the same run:
-  onboard_step_ms         median filter + policy step of the controller at batch 1, one thread (goal <= 2 ms);
-                          baseline: one 2-layer 128-wide MLP forward at batch 1, the framework's per-call floor
+  onboard_step_ms         median filter + policy step of the controller at batch 1, one thread (goal < 1 ms);
+                          baselines: the same step as before the speed work (the same actions, checked), and
+                          one 2-layer 128-wide MLP forward at batch 1, the framework's per-call floor
   tof_fix_ms              median ToF position fix of a hovering drone, as the LiDAR rows' goal trim makes one
                           every step (learner.onboard.tof_position); baseline: the onboard step above
   model_iters_per_s       model updates (ELBO + reward, backprop through 40 steps, Adam) at batch 64;
@@ -43,7 +44,7 @@ from learner.training.train import imagination_starts, load_config
 from learner.training.windows import Windows
 
 sys.path.insert(0, str(Path(__file__).parent))
-from reference import reference_filter
+from reference import reference_controller, reference_filter
 
 
 def per_second(fn, repeats: int) -> float:
@@ -79,26 +80,37 @@ def reference(fn):
     return wrapped
 
 
-def onboard_ms(model: VLD, policy: Policy, data, obs_slices, steps: int = 500) -> tuple[float, float]:
+def onboard_ms(model: VLD, policy: Policy, data, obs_slices, steps: int = 500, clock=time.thread_time
+               ) -> tuple[float, float, float]:  # fmt: skip
+    """Median step of the controller, of the same controller stepping as before the speed work
+    (benchmarks/reference.py), the two alternating step by step on the same flight, and of one MLP. `clock`:
+    the thread's CPU time by default, which a machine shared with other work does not inflate by the time the
+    step waits for a core (time.perf_counter for the wall time)."""
     torch.set_num_threads(1)
     readout = model.reward if model.cfg.relative_goal else None  # onboard as saved by `flyhil train`
     ctrl = LearntController(model.filter, policy, data, obs_slices, readout=readout)
+    today = reference_controller(LearntController(model.filter, policy, data, obs_slices, readout=readout))
     ep = flight("bench", steps=steps + 10)
     committed = np.zeros((2, 8, 4), np.float32)
-    times = []
+    times, times_today = [], []
     for t in range(steps + 10):
-        t0 = time.perf_counter()
+        t0 = clock()
         a = ctrl.act(ep.obs[t], committed, ep.goal[t])
-        times.append(time.perf_counter() - t0)
+        t1 = clock()
+        b = today.act(ep.obs[t], committed, ep.goal[t])
+        times.append(t1 - t0)
+        times_today.append(clock() - t1)
+        if not np.array_equal(a, b):
+            raise AssertionError(f"step {t}: the onboard step's action differs from today's")
         committed = np.stack([committed[1], a])
     net, x = mlp(64, 64, (128, 128)), torch.zeros(1, 64)
     floor = []
     with torch.no_grad():
         for _ in range(steps):
-            t0 = time.perf_counter()
+            t0 = clock()
             net(x)
-            floor.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times[10:]), 1e3 * statistics.median(floor)
+            floor.append(clock() - t0)
+    return tuple(1e3 * statistics.median(v) for v in (times[10:], times_today[10:], floor))
 
 
 def tof_fix_ms(steps: int = 300) -> float:
@@ -137,9 +149,12 @@ def main() -> None:
     policy, value = Policy(state_dim, goal_dim, cfg.agent), Value(state_dim, goal_dim, cfg.agent)
     target = copy.deepcopy(value).requires_grad_(False)
 
-    step_ms, floor_ms = onboard_ms(model, policy, cfg.data, eps[0].obs_slices)
+    step_ms, today_ms, floor_ms = onboard_ms(model, policy, cfg.data, eps[0].obs_slices)
+    wall_ms, wall_today_ms, _ = onboard_ms(model, policy, cfg.data, eps[0].obs_slices, clock=time.perf_counter)
     torch.set_num_threads(threads)
-    print(f"onboard_step_ms {step_ms:.3f}  baseline_one_mlp_ms {floor_ms:.3f}  goal_ms 2.0")
+    print(f"onboard_step_ms {step_ms:.3f}  baseline_today_ms {today_ms:.3f}  ratio {today_ms / step_ms:.2f}  "
+          f"baseline_one_mlp_ms {floor_ms:.3f}  goal_ms 1.0  (thread CPU time; wall {wall_ms:.3f} beside "
+          f"{wall_today_ms:.3f})")  # fmt: skip
     print(f"tof_fix_ms {tof_fix_ms():.3f}  baseline_onboard_step_ms {step_ms:.3f}")
 
     batch = {k: torch.from_numpy(v) for k, v in windows.sample(cfg.model_batch, rng).items()}

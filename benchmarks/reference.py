@@ -71,3 +71,28 @@ def reference_filter():
         yield
     finally:
         Filter.run, Filter.prior_step, Filter.filter_step = saved
+
+
+class ModuleNets:
+    """The controller's batch-1 filter step and readout as they ran before the speed work: through the modules
+    (Filter.filter_step, the readout), each call through nn.Module's machinery. (The policy's own MLP now runs
+    through vld.sequential in both.)"""
+
+    def __init__(self, filt: Filter, readout):
+        self.filt, self.readout_module = filt, readout
+
+    def filter_step(self, z, s, u, x):
+        step = filter_step_reference(self.filt, z, s, u, self.filt.measure(x), mean_only=True)
+        return step["z"], step["s"]
+
+    def readout(self, z):
+        return self.readout_module(z)
+
+
+def reference_controller(ctrl):
+    """The LearntController `ctrl`, stepping as before the speed work (ModuleNets, goal features every step)."""
+    from learner.model.inputs import goal_features
+
+    ctrl.nets = ModuleNets(ctrl.filter, ctrl.readout)
+    ctrl._goal_features = lambda goal: torch.from_numpy(goal_features(goal, ctrl.data.goal_scale))[None]
+    return ctrl

@@ -54,3 +54,59 @@ def test_the_batch_one_mean_step_is_the_batched_filter_step(config):
             one = flt.run(x[b : b + 1], u[b : b + 1], mean_only=True)
             np.testing.assert_allclose(one["z"][0], batched["z"][b], rtol=1e-4, atol=1e-5)
             np.testing.assert_allclose(one["s"][0], batched["s"][b], rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize(("config", "preset"), [("mocapvel", "default"), ("mocap", "default"), ("mocapvel", "paper")])
+@pytest.mark.parametrize("sample", [False, True])
+def test_the_onboard_nets_are_the_modules_to_the_bit(config, preset, sample):
+    """LearntController's lean batch-1 step (OnboardNets) computes what Filter.filter_step and the readout
+    compute, and the policy through vld.sequential what its modules compute, bit for bit."""
+    from learner.model.agent import Policy
+    from learner.model.vld import relative_goal_dim
+    from learner.onboard.controller import OnboardNets
+
+    cfg = load_config(config, preset)
+    torch.manual_seed(2)
+    obs_dim = 17
+    model = VLD(cfg.vld, obs_dim, ACT_DIM, GOAL_DIM)
+    goal_dim = GOAL_DIM + relative_goal_dim(cfg.vld)
+    policy = Policy(cfg.vld.z_dim + cfg.vld.s_dim, goal_dim, cfg.agent).eval()
+    readout = model.reward if cfg.vld.relative_goal else None
+    flt = model.filter.eval()
+    nets = OnboardNets(flt, readout)
+    z, s = torch.randn(1, cfg.vld.z_dim), torch.randn(1, cfg.vld.s_dim)
+    with torch.no_grad():
+        for _ in range(5):
+            x, u = torch.rand(1, obs_dim) * 2 - 1, torch.rand(1, ACT_DIM) * 2 - 1
+            step = flt.filter_step(z, s, u, flt.measure(x), mean_only=True)
+            z2, s2 = nets.filter_step(z, s, u, x)
+            assert torch.equal(step["z"], z2) and torch.equal(step["s"], s2)
+            z, s = z2, s2
+            if readout is not None:
+                assert torch.equal(readout(z), nets.readout(z))
+            state, committed, g = torch.cat([z, s], -1), torch.rand(1, 2, 8, 4) * 2 - 1, torch.rand(1, goal_dim)
+            gen_a, gen_b = torch.Generator().manual_seed(4), torch.Generator().manual_seed(4)
+            a = policy(state, committed, g, generator=gen_a, deterministic=not sample)
+            mean, raw_std = policy.net(torch.cat([state, committed.flatten(1), g], -1)).chunk(2, -1)  # the modules
+            if sample:
+                std = torch.nn.functional.softplus(raw_std) + policy.cfg.min_std
+                mean = mean + std * torch.randn(mean.shape, generator=gen_b)
+            assert torch.equal(a, policy.squash(mean))
+
+
+def test_the_onboard_relative_goal_is_the_batched_one_to_the_bit():
+    from learner.model.vld import relative_goal
+    from learner.onboard.controller import relative_goal_one
+
+    rng = np.random.default_rng(0)
+    for i in range(1500):
+        feat = rng.normal(size=(1, 8)) * rng.choice([1e-4, 0.1, 1.0, 10.0], size=(1, 8))
+        if i % 7 == 0:
+            feat[0, 6:] = 0.0  # no heading: the norm's floor
+        feat, goal = (
+            torch.from_numpy(feat.astype(np.float32)),
+            torch.from_numpy(rng.normal(size=(1, 5)).astype(np.float32)),
+        )
+        for yaw in (False, True):
+            for scale in (2.0, 1.7):
+                assert torch.equal(relative_goal(feat, goal, scale, yaw), relative_goal_one(feat, goal, scale, yaw))

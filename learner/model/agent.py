@@ -10,7 +10,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from learner.model.inputs import CHANNELS
-from learner.model.vld import mlp
+from learner.model.vld import mlp, sequential
 from learner.timing import SUB_ACTIONS
 
 
@@ -56,7 +56,7 @@ class Policy(nn.Module):
 
     def distribution(self, state: Tensor, committed: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
         """Mean and std of the Gaussian before the squashing, (B, knots * 4) each."""
-        mean, raw_std = self.net(torch.cat([state, committed.flatten(1), goal], -1)).chunk(2, -1)
+        mean, raw_std = sequential(self.net, torch.cat([state, committed.flatten(1), goal], -1)).chunk(2, -1)
         return mean, F.softplus(raw_std) + self.cfg.min_std
 
     def forward(
@@ -92,5 +92,5 @@ class Value(nn.Module):
         """With `value_nonpositive`, -softplus(.) <= 0, as a discounted sum of the paper's rewards is: an
         unconstrained critic can drift positive in states no data visits, and the actor, whose objective ends in
         V, would steer there."""
-        v = self.net(torch.cat([state, committed.flatten(1), goal], -1)).squeeze(-1)
+        v = sequential(self.net, torch.cat([state, committed.flatten(1), goal], -1)).squeeze(-1)
         return -F.softplus(v) if self.nonpositive else v

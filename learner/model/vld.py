@@ -105,6 +105,22 @@ def mlp(n_in: int, n_out: int, hidden: tuple[int, ...], act: type[nn.Module] = n
     return nn.Sequential(*layers)
 
 
+def sequential(net: nn.Sequential, x: Tensor) -> Tensor:
+    """net(x) for an `mlp`: the same operations, without nn.Module's per-call machinery for each layer (most
+    of a small network's time at a small batch)."""
+    for layer in net:
+        kind = type(layer)
+        if kind is nn.Linear:
+            x = F.linear(x, layer.weight, layer.bias)
+        elif kind is nn.ReLU:
+            x = torch.relu(x)
+        elif kind is nn.Tanh:
+            x = torch.tanh(x)
+        else:
+            x = layer(x)
+    return x
+
+
 class GaussianMLP(nn.Module):
     """x -> (mean, var) of a diagonal Gaussian over `n_out` dimensions; the variance starts near `init_var`."""
 
@@ -114,7 +130,7 @@ class GaussianMLP(nn.Module):
         self.var_shift = math.log(math.expm1(init_var))  # inverse softplus: softplus(raw + shift) ~ init_var
 
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        mean, raw = self.net(x).chunk(2, dim=-1)
+        mean, raw = sequential(self.net, x).chunk(2, dim=-1)
         return mean, bounded_var(raw + self.var_shift)
 
 

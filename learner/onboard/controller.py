@@ -36,11 +36,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
 
 from learner.model.agent import Policy
 from learner.model.checkpoint import load_parts
 from learner.model.inputs import ACT_DIM, CHANNELS, DataConfig, goal_features, obs_columns
-from learner.model.vld import Filter, relative_goal
+from learner.model.vld import OBS_CLIP, VAR_CEIL, VAR_FLOOR, Filter, bounded_var, fuse
 from learner.onboard.preprocess import mocap_position
 from learner.onboard.slot import STILL_MPS, Measured, TrimConfig
 from learner.onboard.tof_layout import TofLayout
@@ -96,6 +98,9 @@ class LearntController:
         self.locator = TofLocator(tof_layout, trim.room) if source == "tof" else None
         self.columns = obs_columns(obs_slices, data.streams, data.imu_yaw)
         self.obs_width = max(stop for _, stop in obs_slices.values())
+        self.nets = OnboardNets(self.filter, self.readout)
+        self._goal_in: np.ndarray | None = None  # goal_features of the last trimmed goal, kept while it holds
+        self._goal_out: Tensor | None = None
         self.reset(np.array([0, 0, 1, 1, 0, 0, 0], np.float32))
 
     def reset(self, goal: np.ndarray) -> None:
@@ -118,8 +123,8 @@ class LearntController:
         # Columns the preprocessor added after the recording (at the end) are not the model's to read.
         if obs_step.ndim != 1 or obs_step.shape[0] < self.obs_width:
             raise ValueError(f"obs_step has shape {obs_step.shape}, expected at least ({self.obs_width},) as recorded")
-        committed = np.clip(np.nan_to_num(committed), -1.0, 1.0).astype(np.float32)
-        x = torch.from_numpy(np.nan_to_num(obs_step[self.columns]).astype(np.float32))[None]
+        committed = np.clip(_finite(committed), -1.0, 1.0).astype(np.float32)
+        x = torch.from_numpy(_finite(obs_step[self.columns]).astype(np.float32))[None]
         delay = self.data.action_delay
         if self.z is None:
             if not self.window_acts:
@@ -132,16 +137,15 @@ class LearntController:
             self._initialise()
         else:
             u = committed[0] if delay == 0 else self.older
-            step = self.filter.filter_step(
-                self.z, self.s, torch.from_numpy(u.reshape(1, ACT_DIM)), self.filter.measure(x), mean_only=True
-            )
-            self.z, self.s = step["z"], step["s"]
+            self.z, self.s = self.nets.filter_step(self.z, self.s, torch.from_numpy(u.reshape(1, ACT_DIM)), x)
             self.older = committed[0]
-        feat = self.readout(self.z) if self.readout is not None else None
+        feat = self.nets.readout(self.z) if self.readout is not None else None
         goal = self._trimmed(goal, obs_step, feat)
-        g = torch.from_numpy(goal_features(goal.astype(np.float32), self.data.goal_scale))[None]
+        g = self._goal_features(goal.astype(np.float32))
         if feat is not None:
-            rel = relative_goal(self._measured(feat, obs_step), g, self.data.goal_scale, self.filter.cfg.relative_yaw)
+            rel = relative_goal_one(
+                self._measured(feat, obs_step), g, self.data.goal_scale, self.filter.cfg.relative_yaw
+            )
             g = torch.cat([g, rel], -1)
         out = self.policy(
             torch.cat([self.z, self.s], -1),
@@ -151,6 +155,14 @@ class LearntController:
             deterministic=not self.sample,
         )
         return out[0].clamp(-1.0, 1.0).numpy()
+
+    def _goal_features(self, goal: np.ndarray) -> Tensor:
+        """goal_features of the (trimmed) goal as a (1, G) tensor; the same goal as the last step's gives the
+        last step's tensor (it is never written to)."""
+        if self._goal_in is None or not np.array_equal(goal, self._goal_in):
+            self._goal_in = goal.copy()
+            self._goal_out = torch.from_numpy(goal_features(goal, self.data.goal_scale))[None]
+        return self._goal_out
 
     def _measured(self, feat: torch.Tensor, obs_step: np.ndarray) -> torch.Tensor:
         """The readout's features with the mocap position in place of the read-out one (relative_position
@@ -203,6 +215,90 @@ class LearntController:
         u = torch.from_numpy(np.stack(self.window_acts[1 - delay : 1 - delay + w]))[None]  # u_k = actions[k-delay]
         self.z, self.s = self.filter.filter_window(x, u)
         self.window_obs, self.window_acts = [], []
+
+
+_einsum = torch._VF.einsum
+
+
+def relative_goal_one(feat: Tensor, goal: Tensor, goal_scale: float, yaw: bool) -> Tensor:
+    """`relative_goal` of one state (1, 8) and goal (1, G): the same float32 operations in the same order, on
+    numpy scalars, where each of the torch version's 30 operations on one-element tensors costs microseconds
+    (the same results to the bit: tests/test_speed_equivalence.py)."""
+    f, g = feat[0].numpy(), goal[0].numpy()
+    c, s = f[6], f[7]
+    # torch's float32 sqrt is not numpy's to the last bit: the one operation left to torch
+    norm = np.maximum(torch.sqrt(torch.from_numpy(np.array([c * c + s * s], np.float32))).numpy()[0], np.float32(1e-6))
+    c, s = c / norm, s / norm
+    scale = np.float32(goal_scale)
+    d0, d1, d2 = g[0] * scale - f[0], g[1] * scale - f[1], g[2] * scale - f[2]
+    v0, v1, v2 = f[3], f[4], f[5]
+    parts = [c * d0 + s * d1, -s * d0 + c * d1, d2, c * v0 + s * v1, -s * v0 + c * v1, v2]
+    if yaw:
+        gc, gs = g[3], g[4]
+        parts += [gc * c + gs * s, gs * c - gc * s]
+    return torch.from_numpy(np.array(parts, np.float32))[None]
+
+
+def _finite(a: np.ndarray) -> np.ndarray:
+    """np.nan_to_num(a), skipped where every entry is finite (a copy or a view: the caller only reads it)."""
+    return a if np.isfinite(a).all() else np.nan_to_num(a)
+
+
+def _layers(net: nn.Sequential) -> list:
+    """A Sequential of Linear and activation modules as (weight, bias) pairs and activation functions."""
+    acts = {nn.ReLU: torch.relu, nn.Tanh: torch.tanh}
+    out = []
+    for layer in net:
+        if isinstance(layer, nn.Linear):
+            out.append((layer.weight, layer.bias))
+        elif type(layer) in acts:
+            out.append(acts[type(layer)])
+        else:
+            raise TypeError(f"onboard network layer {layer!r}: expected Linear, ReLU or Tanh")
+    return out
+
+
+def _forward(layers: list, x: Tensor) -> Tensor:
+    for layer in layers:
+        x = F.linear(x, *layer) if isinstance(layer, tuple) else layer(x)
+    return x
+
+
+class OnboardNets:
+    """The filter's batch-1, mean-only step and the readout as plain functions of the modules' weights: the same
+    torch operations in the same order as `Filter.filter_step(..., mean_only=True)`, `Filter.measure` and the
+    readout (so the same outputs to the bit), without nn.Module's per-call machinery, which is most of a batch-1
+    step's time. The weights are the modules' own tensors, frozen in eval; softplus(C) is computed once. (The
+    policy's networks go through `vld.sequential`, the same saving.)"""
+
+    def __init__(self, filt: Filter, readout: nn.Module | None):
+        self.cfg, self.nz = filt.cfg, filt.cfg.z_dim
+        self.meas, self.meas_shift = _layers(filt.meas.net), filt.meas.var_shift
+        self.s_trans, self.s_shift = _layers(filt.s_trans.net), filt.s_trans.var_shift
+        self.alpha_w, self.alpha_b = filt.alpha.weight, filt.alpha.bias
+        self.A, self.B = filt.A, filt.B
+        with torch.no_grad():
+            self.c = F.softplus(filt.C)
+        self.readout_layers = _layers(readout) if readout is not None else None
+
+    def filter_step(self, z: Tensor, s: Tensor, u: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
+        """(z_t, s_t) means from (z_{t-1}, s_{t-1}), u_{t-1} (1, U) and x_t (1, D)."""
+        nz = self.nz
+        mean, raw = _forward(self.meas, x.clamp(-OBS_CLIP, OBS_CLIP)).chunk(2, dim=-1)
+        var = bounded_var(raw + self.meas_shift)
+        mz, vz, ms, vs = mean[..., :nz], var[..., :nz], mean[..., nz:], var[..., nz:]
+        s_mean, raw = _forward(self.s_trans, torch.cat([s, z, u], dim=-1)).chunk(2, dim=-1)
+        s_next = fuse(s_mean, bounded_var(raw + self.s_shift), ms, vs)[0]
+        alpha = torch.sigmoid(F.linear(s_next, self.alpha_w, self.alpha_b))
+        # torch.einsum's own call for two operands, without its Python wrapper (torch.functional.einsum)
+        az = _einsum("bm,bmi->bi", (alpha, _einsum("mij,bj->bmi", (self.A, z))))
+        bu = _einsum("bm,bmi->bi", (alpha, _einsum("mij,bj->bmi", (self.B, u))))
+        z_var = (alpha @ self.c + VAR_FLOOR).clamp(max=VAR_CEIL)
+        z_mean = z + az + bu if self.cfg.residual else az + bu
+        return fuse(z_mean, z_var, mz, vz)[0], s_next
+
+    def readout(self, z: Tensor) -> Tensor:
+        return _forward(self.readout_layers, z)
 
 
 def load_controller(path: str | Path, sample: bool = False, seed: int = 0, trim: TrimConfig | None = None,

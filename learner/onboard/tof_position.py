@@ -79,6 +79,31 @@ class TofLocator:
         self.plane_offsets = np.concatenate([self.bounds[1], -self.bounds[0]])  # h = offset - normal . origin
         self.walls = np.array([True, True, False, True, True, False])
         self.reach = np.array([np.inf, np.inf, self.room.ceiling_reach_m, np.inf, np.inf, self.room.floor_reach_m])
+        self._orientation_key: bytes | None = None
+        self._orientation: tuple[np.ndarray, ...] = ()
+
+    def _oriented(self, rotation: np.ndarray) -> tuple[np.ndarray, ...]:
+        """What `predict` needs of the attitude alone, computed once per attitude (a fix predicts several times
+        at one): the mounts and boresights in the room, each boresight's angle from each plane's normal, the
+        nearest ray's, its cosine, the nearest ray's height component, the plane ranges' gradient, and the factors
+        of these that `predict` takes (the same arithmetic, once)."""
+        key = rotation.tobytes()
+        if key != self._orientation_key:
+            half = math.radians(self.room.fov_deg) / 2
+            bores = self.directions @ rotation.T
+            cos_theta = bores @ self.normals.T
+            theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
+            off = np.maximum(theta - half, 0.0)  # the nearest ray's angle from the plane's normal
+            cos_off = np.cos(off)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                # The nearest ray leans from a wall's (level) normal towards the boresight: its height component.
+                rise = np.where(theta > half, np.sin(off) / np.maximum(np.sin(theta), 1e-12), 0.0) * bores[:, 2:]
+                g = -self.normals[None] / cos_off[..., None]  # (n, 6, 3)
+                self._orientation = (self.mounts @ rotation.T, bores, off, cos_off, rise, g,
+                                     np.cos(np.minimum(theta, half)), np.sqrt(1.0 - rise**2),
+                                     np.sqrt(np.maximum(cos_off, 0.0)))  # fmt: skip
+            self._orientation_key = key
+        return self._orientation
 
     def predict(self, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each sensor's range (n,) at `position`, and its gradient (n, 3) in the position. NaN where the sensor
@@ -89,32 +114,25 @@ class TofLocator:
         top edge straight below it, where that lies in the cone (a near-level sensor just above the foil reads
         that edge); else of the netting's nearest point, if near enough to see."""
         room, half = self.room, math.radians(self.room.fov_deg) / 2
-        origins = position + self.mounts @ rotation.T  # (n, 3)
-        bores = self.directions @ rotation.T
+        mounts, bores, off, cos_off, rise, g, cos_near, level_of, reach_of = self._oriented(rotation)
+        origins = position + mounts  # (n, 3)
         h = self.plane_offsets - origins @ self.normals.T  # (n, 6): each sensor's distance to each plane
-        cos_theta = bores @ self.normals.T
-        theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
-        off = np.maximum(theta - half, 0.0)  # the nearest ray's angle from the plane's normal
-        cos_off = np.cos(off)
         in_view = (off < math.pi / 2 - 1e-6) & (h > 0.0)  # a mount past a wall sees nothing of it
         with np.errstate(divide="ignore", invalid="ignore"):  # planes out of view: inf, and inf * 0
             r = np.where(in_view, h / cos_off, np.inf)
-            # The nearest ray leans from a wall's (level) normal towards the boresight: its height component.
-            rise = np.where(theta > half, np.sin(off) / np.maximum(np.sin(theta), 1e-12), 0.0) * bores[:, 2:]
             on_foil = origins[:, 2:] + r * rise <= room.foil_top_m
             drop = origins[:, 2:] - room.foil_top_m  # the sensor's height over the foil's top
-            level = r * np.sqrt(1.0 - rise**2)  # how far the nearest point lies, level
+            level = r * level_of  # how far the nearest point lies, level
             r_edge = np.hypot(level, drop)
             # The edge point's angle from the boresight: the nearest point moved down the wall to the foil's top.
-            cos_edge = (r * np.cos(np.minimum(theta, half)) - bores[:, 2:] * (drop + r * rise)) / r_edge
+            cos_edge = (r * cos_near - bores[:, 2:] * (drop + r * rise)) / r_edge
             reach = np.where(self.walls, np.where(on_foil, room.foil_reach_m, room.netting_reach_m), self.reach)
-            seen = in_view & (r <= reach * np.sqrt(np.maximum(cos_off, 0.0)))
+            seen = in_view & (r <= reach * reach_of)
             edge = self.walls & ~on_foil & ~seen & (cos_edge >= math.cos(half) - 1e-9)
             edge &= r_edge <= room.foil_reach_m * np.sqrt(np.maximum(h, 0.0) / r_edge)
             seen |= in_view & edge
             r = np.where(edge, r_edge, r)
-            g = -self.normals[None] / cos_off[..., None]  # (n, 6, 3)
-            g_edge = -self.normals[None] * (level * np.sqrt(1.0 - rise**2) / (cos_off * r_edge))[..., None]
+            g_edge = -self.normals[None] * (level * level_of / (cos_off * r_edge))[..., None]
             g_edge[..., 2] = drop / r_edge
         g = np.where(edge[..., None], g_edge, g)
         nearest = np.argmin(np.where(seen, r, np.inf), axis=1)

@@ -63,9 +63,10 @@ def model_loss(
     steps = x.shape[1]
     out = model.filter.run(x, u)
     decoded = model.decoder(out["z"])
+    nll = gaussian_nll(x, *decoded)  # once, for both the plain and the weighted reconstruction
     per_window = {
-        "reconstruction": gaussian_nll(x, *decoded).sum((1, 2)),
-        "reconstruction_weighted": (beta_weights(decoded[1], weights.nll_beta) * gaussian_nll(x, *decoded)).sum((1, 2)),
+        "reconstruction": nll.sum((1, 2)),
+        "reconstruction_weighted": (beta_weights(decoded[1], weights.nll_beta) * nll).sum((1, 2)),
         "kl_h": kl_normal(*out["h"], torch.zeros_like(out["h"][0]), torch.ones_like(out["h"][1])).sum(-1),
     }
     z = out["z"].detach()
