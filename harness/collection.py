@@ -107,15 +107,7 @@ def fly_episode(job: EpisodeJob, on_step: Callable | None = None) -> Episode:
         from harness.recording import FlightRecording
 
         recording = FlightRecording(job.name)
-        t0: list[float] = []
-
-        def recorded(record, window) -> None:
-            t0[:] = t0 or [record.t_s]
-            recording.log_step(record.t_s - t0[0], record, window)
-            if on_step is not None:
-                on_step(record, window)
-
-        hooks = {"on_step": recorded, "on_world": recording.attach_world, "on_loop": recording.attach_loop}
+        hooks = recording.hooks(on_step)
     flight = fly(job.controller, loop_config, start, goal, job.episode_seconds, seed=flight_seed,
                  overrides=overrides, devices=job.devices, sample=job.sample, **hooks)  # fmt: skip
     if job.record_dir is not None:

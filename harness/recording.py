@@ -169,6 +169,18 @@ class FlightRecording:
             legend = ", ".join(f"{k} {v}" for k, v in STATUS_COLOURS.items())
             self._notes.append(f"ToF range status colours (RGB): {legend}; others {OTHER_STATUS}; lost {LOST}")
 
+    def hooks(self, on_step=None) -> dict:
+        """fly()'s on_world, on_loop and on_step for this recording (its time from the first step); `on_step`, a
+        caller's own, is called after it and its answer returned."""
+        t0: list[float] = []
+
+        def step(record, window):
+            t0[:] = t0 or [record.t_s]
+            self.log_step(record.t_s - t0[0], record, window)
+            return on_step(record, window) if on_step is not None else None
+
+        return {"on_world": self.attach_world, "on_loop": self.attach_loop, "on_step": step}
+
     # -- each step ------------------------------------------------------------------------------------
     def log_step(self, t: float, record, window, state=None) -> None:
         """One 72 ms step at `t` s of flight: `record` and `window` as fly's on_step gets them; `state` the sim's
@@ -304,15 +316,16 @@ class FlightRecording:
             rec.log(f"belief/goal/{axis}", lines, static=True)
         rec.log("trim/offset_m", rr.SeriesLines(names=list(AXES)), static=True)
         rec.log("world/belief/goal_seen", rr.Points3D.from_fields(radii=[0.03], colors=[[255, 180, 0]]), static=True)
-        rec.log("world/belief/tof_fix", rr.Points3D.from_fields(radii=[0.03], colors=[[0, 255, 255]]), static=True)
-        rec.log("world/belief/error", rr.LineStrips3D.from_fields(colors=[belief]), static=True)
-        rec.log("world/belief/imagined/mean", rr.LineStrips3D.from_fields(colors=[belief], radii=[0.006]),
-                static=True)  # fmt: skip
-        rec.log("world/belief/imagined/samples", rr.LineStrips3D.from_fields(colors=[[120, 200, 255]],
-                                                                             radii=[0.002]), static=True)  # fmt: skip
+        if self.probe.c.trim_source == "tof":
+            rec.log("world/belief/tof_fix", rr.Points3D.from_fields(radii=[0.03], colors=[[0, 255, 255]]), static=True)
         if self.probe.has_readout:
-            rec.log("world/belief/drone/body", rr.Arrows3D(vectors=BODY, colors=[[255, 150, 150], [150, 255, 150],
-                                                           [150, 150, 255]]), static=True)  # fmt: skip
+            rec.log("world/belief/error", rr.LineStrips3D.from_fields(colors=[belief]), static=True)
+            rec.log("world/belief/imagined/mean", rr.LineStrips3D.from_fields(colors=[belief], radii=[0.006]),
+                    static=True)  # fmt: skip
+            faint = rr.LineStrips3D.from_fields(colors=[[120, 200, 255]], radii=[0.002])
+            rec.log("world/belief/imagined/samples", faint, static=True)
+            ghost = rr.Arrows3D(vectors=BODY, colors=[[255, 150, 150], [150, 255, 150], [150, 150, 255]])
+            rec.log("world/belief/drone/body", ghost, static=True)
 
     def _send_truth(self) -> None:
         steps = self._steps
