@@ -216,10 +216,11 @@ def _committed_row(row_id: str) -> dict:
     return json.loads(path.read_text())
 
 
-def _fake_evaluation(folder: Path, row_id: str, wall: int = 7) -> Path:
+def _fake_evaluation(folder: Path, row_id: str) -> Path:
     """report.md's command line (and wall time) and results.csv as flyhil evaluate wrote them for a committed row."""
     folder.mkdir(parents=True)
-    command = _committed_row(row_id)["command"]
+    old = _committed_row(row_id)
+    command, wall = old["command"], old["flights_wall_s"]
     (folder / "report.md").write_text(f"# Fly to marker\n\nCommand: `{command}` ({wall} s wall time). Goal trim.\n")
     shutil.copyfile(ROOT / "results" / row_id / "results.csv", folder / "results.csv")
     return folder
@@ -239,7 +240,8 @@ def test_add_remakes_a_committed_row(tmp_path):
     assert (new["trim"], new["trim_source"], new["position"]) == ("auto", "mocap", "measured")
     assert new["scenarios"] == old["scenarios"]
     assert new["model_commit"] == new["evaluated_at"] == _git(code, "rev-parse", "HEAD")
-    assert (new["wall_s"], new["flights_wall_s"], new["eval_machine"]) == (7.0, 7, "2 shared CPU cores")
+    assert (new["wall_s"], new["flights_wall_s"]) == (float(old["flights_wall_s"]), old["flights_wall_s"])
+    assert new["eval_machine"] == "2 shared CPU cores"
     assert results.read_row(folder).stats == results.read_row(ROOT / "results" / row_id).stats
     assert not list(folder.glob(".*.tmp"))
 
@@ -311,13 +313,13 @@ def test_add_a_pid_row_and_replace_it(tmp_path):
     """The PID's model fields are null; a second add of the same id needs replace=True (the first row, in the
     checkout's results/, does not make it dirty)."""
     code = dest = _committed_checkout(tmp_path)
-    evaluation = _fake_evaluation(tmp_path / "eval", "pid-mocapvel-yaw-off", wall=6)
+    evaluation = _fake_evaluation(tmp_path / "eval", "pid-mocapvel-yaw-off")
     old = _committed_row("pid-mocapvel-yaw-off")
     [folder] = results.add_rows([(evaluation, "pid-mocapvel-yaw-off")], dest=dest, code=code,
                                 eval_machine=old["eval_machine"])  # fmt: skip
     new = json.loads(folder.joinpath("row.json").read_text())
-    assert {k: v for k, v in new.items() if k not in ("evaluated_at", "wall_s")} == {
-        k: v for k, v in old.items() if k not in ("evaluated_at", "wall_s")}  # fmt: skip
+    del new["evaluated_at"], old["evaluated_at"]
+    assert new == old
     with pytest.raises(ValueError, match="--replace"):
         results.add_rows([(evaluation, "pid-mocapvel-yaw-off")], dest=dest, code=code)
     assert results.add_rows([(evaluation, "pid-mocapvel-yaw-off")], dest=dest, code=code, replace=True) == [folder]
