@@ -5,7 +5,7 @@ Everything is on the timeline `flight_time` (seconds from the controller's first
 clock). Truth, in every recording:
   world/cage, world/cage/foil       the cage's walls as a box, and the 1.2 m foil band (static)
   world/drone, world/drone/body     the drone's true pose (a transform) with its body axes
-  world/trail                       where it has been
+  world/trail                       where it has been, the last 10 s
   world/goal                        the goal (the pose to hover at) and its success ball, each time it moves
   world/explore_target              the PID explorer's random target (`flyhil collect` with the explorer)
   commands/{roll,pitch,yaw,throttle}  the first of the step's 8 sub-actions flown (normalised)
