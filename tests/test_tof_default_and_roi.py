@@ -1,4 +1,4 @@
-"""The VL53L1X's power-on timing is ST's default (100 ms, long mode: xfail, a known divergence), and its receiving ROI
+"""The VL53L1X's power-on timing is ST's default (100 ms, long mode), and its receiving ROI
 narrows the cone as ST gives it: 27 degrees for the full 16x16 SPADs, about 15 degrees for 4x4."""
 
 from __future__ import annotations
@@ -29,11 +29,6 @@ def _no_target():
     return Ranging(R.NO_TARGET_RANGE_MM, R.MSRCNOTARGET, 0.0, 0.0, 0.2, 255.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known divergence (docs/devices.md): the default decodes to 85.7 ms, kept so the "
-    "committed LiDAR flights, whose driver ranges once at the default, stay bit-identical",
-)
 def test_the_power_on_configuration_ranges_in_long_mode_for_100_ms():
     image = R.power_on_image()
     assert R.distance_mode(image[R.RANGE_CONFIG__VCSEL_PERIOD_A]) == "long"

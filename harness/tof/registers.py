@@ -128,8 +128,10 @@ def power_on_image() -> bytearray:
 ULD_BUDGETS_MS = {
     "short": {(0x001D, 0x0027): 15, (0x0051, 0x006E): 20, (0x00D6, 0x006E): 33, (0x01AE, 0x01E8): 50,
               (0x02E1, 0x0388): 100, (0x03E1, 0x0496): 200, (0x0591, 0x05C1): 500},
+    # (0x01CC, 0x01F1): the power-on default block's words, which ST's VL53L1X_GetTimingBudgetInMs reads (by
+    # its A word) as 100 ms: the real part's default ranging, where the macro-period decode gives 85.7 ms.
     "long": {(0x001E, 0x0022): 20, (0x0060, 0x006E): 33, (0x00AD, 0x00C6): 50, (0x01CC, 0x01EA): 100,
-             (0x02D9, 0x02F8): 200, (0x048F, 0x04A4): 500},
+             (0x01CC, 0x01F1): 100, (0x02D9, 0x02F8): 200, (0x048F, 0x04A4): 500},
 }  # fmt: skip
 ROI_MIN_SPADS, ROI_MAX_SPADS = 4, 16  # the datasheet's programmable ROI, 4x4 to 16x16 SPADs
 
