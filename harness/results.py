@@ -345,6 +345,7 @@ def render_results(rows: list[Row], root: Path) -> str:
         lines += [f"- `{r.id}`: {r.stats.disarmed} disarmed, {r.stats.errors} failed with an error" for r in odd]
         if odd:
             lines.append("")
+    lines += render_firmware(root)
     lines += [
         "## Provenance",
         "",
@@ -367,6 +368,41 @@ def render_results(rows: list[Row], root: Path) -> str:
         lines.append(f"| `{r.id}` | {model_cells} | {_short(m['evaluated_at'])} | {float(m['wall_s']):.0f} | "
                      f"{_code(m['command'])} |")  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+SITL_PAIRS = "docs/experiments/sitl/pairs.csv"  # written by docs/experiments/sitl_pairs.py
+
+
+def render_firmware(root: Path) -> list[str]:
+    """The committed controllers on Betaflight 3.5.7's SITL beside the emulated FC, from the flights that
+    docs/experiments/sitl_pairs.py recorded (the SITL binary is the user's own build, so nothing else can)."""
+    path = root / SITL_PAIRS
+    if not path.is_file():
+        return []
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    lines = [
+        "## The real firmware: Betaflight 3.5.7 SITL in lockstep",
+        "",
+        f"The nine pairs of `scenarios/fly_to_marker.toml`, yaw disabled, MocapVel, seed 0, with the goal trim; "
+        f"the same flights on the emulated FC and on the firmware (`{SITL_PAIRS}`, made by "
+        "`FLYHIL_SITL=... python docs/experiments/sitl_pairs.py`; docs/experiments/sitl.md and docs/sitl.md).",
+        "",
+        "| controller | flight controller | success | time to success [s] | final position error [cm] |",
+        "|---|---|---|---|---|",
+    ]
+    groups: dict[tuple[str, str], list[Flight]] = {}
+    for r in rows:
+        flight = Flight(_bool(r["success"], str(path)), float(r["time_to_success_s"]),
+                        float(r["final_position_error_cm"]), math.nan, False, _bool(r["disarmed"], str(path)),
+                        r["error"])  # fmt: skip
+        groups.setdefault((r["controller"], r["backend"]), []).append(flight)
+    for (controller, backend), flights in groups.items():
+        st = aggregate(flights, with_yaw=False)
+        name = "PID (full mocap state)" if controller == "pid" else f"`{controller}`"
+        fc = "Betaflight 3.5.7 SITL" if backend == "sitl" else "emulated"
+        lines.append(f"| {name} | {fc} | {st.success} | {st.time_s} | {st.position_cm} |")
+    return [*lines, ""]
 
 
 def render_readme_block(rows: list[Row], root: Path) -> str:
