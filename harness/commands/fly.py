@@ -40,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trim", choices=TRIM_SOURCES, default="auto", help="a learnt controller's goal trim")
     p.add_argument("--realtime", action="store_true", help="onboard stack in its own process, wall-clock time")
     p.add_argument("--backend", choices=("emulated", "sitl"), default="emulated",
-                   help="the flight controller: the emulated Betaflight 3.5.7, or its SITL build (lockstep)")  # fmt: skip
+                   help="the flight controller: the emulated Betaflight 3.5.7, or its SITL build")  # fmt: skip
     p.add_argument("--sitl", metavar="PATH", help="the Betaflight 3.5.7 SITL binary (default: $FLYHIL_SITL)")
     p.add_argument("--devices", type=Path, metavar="TOML",
                    help="a device file naming the real endpoints (lockstep); default: all emulated")  # fmt: skip
