@@ -13,6 +13,7 @@ import traceback
 import zlib
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from tqdm import tqdm
@@ -22,7 +23,7 @@ from harness.metrics import errors, judge
 from harness.processes import in_processes
 from harness.randomisation import draw, load_randomisation, nominal_inertia
 from harness.recording import FlightRecording
-from harness.scenarios import Pair, Scenario, load_scenario
+from harness.scenarios import Pair, Rules, Scenario, Setting, load_scenario
 from harness.sim import Start
 from learner.onboard.control import ControlLimits
 from learner.onboard.devices import load_device_config
@@ -94,22 +95,56 @@ def start_yaw_rad(pair: Pair, seed: int) -> float:
     return float(np.random.default_rng(seed).uniform(-math.pi, math.pi))
 
 
-def run_job(job: Job) -> FlightResult:
-    if job.realtime:
-        return run_job_realtime(job)
+class Planned(NamedTuple):
+    """What a job flies, from its scenario file."""
+
+    scenario: Scenario
+    setting: Setting
+    pair: Pair
+    rules: Rules
+    start_yaw: float
+    goal_position: tuple
+    goal_yaw: float
+    goal: np.ndarray  # (7,) the pose to hover at
+    loop_config: LoopConfig
+
+
+def _planned(job: Job) -> Planned:
     scenario = load_scenario(job.scenario)
     setting = scenario.settings[job.setting]
     pair = setting.pairs[job.pair]
     rules = replace(scenario.rules, time_limit_s=job.time_limit_s)
-    start_yaw = start_yaw_rad(pair, job.seed)
     goal_position, goal_yaw = scenario.goal(setting, pair)
     goal = np.array([*goal_position, math.cos(goal_yaw / 2), 0.0, 0.0, math.sin(goal_yaw / 2)])
+    loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=setting.yaw),
+                             trim=TrimConfig(source=job.trim, relative_position=job.relative_position))  # fmt: skip
+    return Planned(scenario, setting, pair, rules, start_yaw_rad(pair, job.seed), goal_position, goal_yaw, goal,
+                   loop_config)  # fmt: skip
+
+
+def _judged(result: FlightResult, truth: list, goal_position, goal_yaw: float, rules: Rules, yaw_on: bool) -> None:
+    """The flight's verdict and error series into `result`, from its truth: (t, position, yaw, wall force) a step."""
+    t = np.array([x[0] for x in truth])
+    pos, yaw = np.array([x[1] for x in truth]), np.array([x[2] for x in truth])
+    outcome = judge(t, pos, yaw, goal_position, goal_yaw, rules, yaw_on)
+    pos_err, yaw_err = errors(pos, yaw, np.array(goal_position), goal_yaw)
+    result.success = outcome.success and not result.error
+    result.time_to_success_s = outcome.time_to_success_s
+    result.final_position_error_cm = outcome.final_position_error_cm
+    result.final_yaw_error_deg = outcome.final_yaw_error_deg
+    result.hit_wall = bool(max(x[3] for x in truth) > 1.0)
+    result.t_s, result.position_error_m = t.tolist(), pos_err.tolist()
+    result.yaw_error_deg = np.degrees(yaw_err).tolist()
+
+
+def run_job(job: Job) -> FlightResult:
+    if job.realtime:
+        return run_job_realtime(job)
+    scenario, setting, pair, rules, start_yaw, goal_position, goal_yaw, goal, loop_config = _planned(job)
     case = scenario.fault_cases[job.fault_case] if job.fault_case >= 0 else None
     result = FlightResult(job.setting, job.config, job.controller, pair.index, job.repeat, job.seed)
     if case is not None:
         result.fault, result.level = case.label, case.level
-    loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=setting.yaw),
-                             trim=TrimConfig(source=job.trim, relative_position=job.relative_position))  # fmt: skip
     truth: list[tuple[float, tuple, float, float]] = []
     name = f"{job.setting}-{job.config}-pair{pair.index}-r{job.repeat}" + (
         f"-{Path(job.scenario).stem}{job.fault_case}" if case is not None else "")  # fmt: skip
@@ -148,17 +183,7 @@ def run_job(job: Job) -> FlightResult:
             where = traceback.extract_tb(e.__traceback__)[-1]
             result.error += f" (at {Path(where.filename).name}:{where.lineno} in {where.name})"
     if truth:
-        t = np.array([x[0] for x in truth])
-        pos, yaw = np.array([x[1] for x in truth]), np.array([x[2] for x in truth])
-        outcome = judge(t, pos, yaw, goal_position, goal_yaw, rules, setting.yaw)
-        pos_err, yaw_err = errors(pos, yaw, np.array(goal_position), goal_yaw)
-        result.success = outcome.success and not result.error
-        result.time_to_success_s = outcome.time_to_success_s
-        result.final_position_error_cm = outcome.final_position_error_cm
-        result.final_yaw_error_deg = outcome.final_yaw_error_deg
-        result.hit_wall = bool(max(x[3] for x in truth) > 1.0)
-        result.t_s, result.position_error_m = t.tolist(), pos_err.tolist()
-        result.yaw_error_deg = np.degrees(yaw_err).tolist()
+        _judged(result, truth, goal_position, goal_yaw, rules, setting.yaw)
     world = state["world"]
     if world is not None:
         result.disarmed = not world.board.fc.armed
@@ -177,16 +202,8 @@ def run_job_realtime(job: Job) -> FlightResult:
 
     if job.fault_case >= 0:
         raise ValueError("--realtime flies fault-free scenarios only (fault injection wraps the in-process loop)")
-    scenario = load_scenario(job.scenario)
-    setting = scenario.settings[job.setting]
-    pair = setting.pairs[job.pair]
-    rules = replace(scenario.rules, time_limit_s=job.time_limit_s)
-    start_yaw = start_yaw_rad(pair, job.seed)
-    goal_position, goal_yaw = scenario.goal(setting, pair)
-    goal = np.array([*goal_position, math.cos(goal_yaw / 2), 0.0, 0.0, math.sin(goal_yaw / 2)])
+    _, setting, pair, rules, start_yaw, goal_position, goal_yaw, goal, loop_config = _planned(job)
     result = FlightResult(job.setting, job.config, job.controller, pair.index, job.repeat, job.seed)
-    loop_config = LoopConfig(config=job.config, limits=ControlLimits(yaw_enabled=setting.yaw),
-                             trim=TrimConfig(source=job.trim, relative_position=job.relative_position))  # fmt: skip
 
     def arrays(truth):
         return np.array([x[0] for x in truth]), np.array([x[1] for x in truth]), np.array([x[2] for x in truth])
@@ -208,16 +225,7 @@ def run_job_realtime(job: Job) -> FlightResult:
                      "tof_faults": len(summary.get("tof_faults", []))}  # fmt: skip
     truth = flight.truth
     if truth:
-        t, pos, yaw = arrays(truth)
-        outcome = judge(t, pos, yaw, goal_position, goal_yaw, rules, setting.yaw)
-        pos_err, yaw_err = errors(pos, yaw, np.array(goal_position), goal_yaw)
-        result.success = outcome.success and not result.error
-        result.time_to_success_s = outcome.time_to_success_s
-        result.final_position_error_cm = outcome.final_position_error_cm
-        result.final_yaw_error_deg = outcome.final_yaw_error_deg
-        result.hit_wall = bool(max(x[3] for x in truth) > 1.0)
-        result.t_s, result.position_error_m = t.tolist(), pos_err.tolist()
-        result.yaw_error_deg = np.degrees(yaw_err).tolist()
+        _judged(result, truth, goal_position, goal_yaw, rules, setting.yaw)
     # As in lockstep: the FC's arming when the flight ends, or after the failsafe time where the loop gave up.
     result.disarmed = not (flight.world.board.fc.armed if result.error else flight.armed_at_end)
     return result
