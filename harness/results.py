@@ -588,12 +588,12 @@ def parse_evaluate(command: str, where: Path) -> argparse.Namespace:
 
 def preset_of(command: str) -> tuple[str, str | None]:
     """The preset a `flyhil reproduce` (or train) command trained with (--preset P, else "default"), and its other
-    options beyond --config, --yaw and --out (None where there are none)."""
+    options beyond --config, --yaw, --out and --workers, which change no training (None where there are none)."""
     tokens = shlex.split(command)[2:]
     preset, extra, i = "default", [], 0
     while i < len(tokens):
         name, eq, value = tokens[i].partition("=")
-        if name in ("--config", "--yaw", "--out", "--preset"):
+        if name in ("--config", "--yaw", "--out", "--preset", "--workers"):
             if not eq:
                 value = tokens[i + 1] if i + 1 < len(tokens) else ""
             i += 1 if eq else 2
