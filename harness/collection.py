@@ -184,6 +184,8 @@ def collect(
         steps += len(ep)
         rewards[ep.name] = float(ep.reward.mean())
         degraded += ep.meta["safe_mode_steps"] > 0
+        if ep.meta["controller_fault"]:
+            tqdm.write(f"{ep.name}: {ep.meta['controller_fault']}; it landed there, and the episode is kept")
 
     if address is None and (workers == 1 or len(jobs) <= 1):
         for job in jobs:

@@ -172,11 +172,12 @@ def run_job(job: Job) -> FlightResult:
 
     overrides = draw(load_randomisation(job.randomise), job.seed, nominal_inertia()) if job.randomise else None
     try:
-        fly(job.controller, loop_config, Start(position_m=(*pair.start, None), rpy_rad=(0.0, 0.0, start_yaw)), goal,
-            rules.time_limit_s, job.seed, on_step=on_step, land=False, marker=pair.marker,
-            on_world=on_world, faults=faults, failsafe_s=FAILSAFE_S, overrides=overrides,
-            on_loop=recording.attach_loop if recording is not None else None,
-            devices=load_device_config(job.devices) if job.devices else None)  # fmt: skip
+        start = Start(position_m=(*pair.start, None), rpy_rad=(0.0, 0.0, start_yaw))
+        flight = fly(job.controller, loop_config, start, goal, rules.time_limit_s, job.seed, on_step=on_step,
+                     land=False, marker=pair.marker, on_world=on_world, faults=faults, failsafe_s=FAILSAFE_S,
+                     overrides=overrides, on_loop=recording.attach_loop if recording is not None else None,
+                     devices=load_device_config(job.devices) if job.devices else None)  # fmt: skip
+        result.error = flight.loop.controller_fault  # it landed on the controller's non-finite actions
     except Exception as e:  # a controller that raises fails its own flight, never the run
         result.error = f"{type(e).__name__}: {e}".splitlines()[0][:300]
         if not isinstance(e, (ValueError, RuntimeError, FloatingPointError)):  # a bug: say where
@@ -218,8 +219,9 @@ def run_job_realtime(job: Job) -> FlightResult:
     flight = fly_realtime(job.controller, loop_config, start, goal, rules.time_limit_s, job.seed, marker=pair.marker,
                           overrides=overrides, land=False, stop=stop, failsafe_s=FAILSAFE_S)  # fmt: skip
     summary = flight.summary
-    if not summary.get("ok"):
-        result.error = f"onboard process: {summary.get('error')}".splitlines()[0][:300]
+    if not summary.get("ok") or summary.get("controller_fault"):
+        why = summary.get("error") or summary.get("controller_fault")
+        result.error = f"onboard process: {why}".splitlines()[0][:300]
     result.timing = {"timing": summary.get("timing", {}), "samples": summary.get("timing_samples", {}),
                      "world_lag_s": flight.world_lag_s, "i2c": flight.i2c,
                      "tof_faults": len(summary.get("tof_faults", []))}  # fmt: skip

@@ -34,7 +34,7 @@ from learner.onboard.recorder import code_version
 from learner.paths import atomic_write
 from learner.timing import STEP_S
 from learner.training.presets import composed, parse_set
-from learner.training.train import load_config, train
+from learner.training.train import TrainingDiverged, load_config, train
 
 # The evaluation's controllers: (folder suffix, controller, goal trim, relative position). The learnt controller
 # with its goal trim, without it, its policy alone (no trim and no measured position: the paper's method), the PID.
@@ -109,16 +109,35 @@ def publish(controller: Path, model: Path, data: Path, command: str, round_: int
     atomic_torch_save(ckpt, model)
 
 
+def diverged_path(out: Path, r: int) -> Path:
+    """Where a learnt round's training that diverged says so (`trained_rounds`)."""
+    return out / f"train_r{r}" / "diverged.json"
+
+
+def trained_rounds(out: Path, rounds: int) -> list[int]:
+    """The rounds up to `rounds` with a controller: round 0, and each later one up to the first whose training
+    diverged (a NaN or inf loss or gradient, TrainingDiverged). That round and those after it have none: a row
+    goes on to its selection and evaluation with the rounds before, and its selection.json names the rest."""
+    done = [0]
+    for r in range(1, rounds + 1):
+        if diverged_path(out, r).exists():
+            break
+        done.append(r)
+    return done
+
+
 def select(controllers: list[Path], scenario: Scenario, row: Row) -> dict:
-    """Each round's controller flown on the drawn pairs (stage 4 of reproduce's docstring): its score, and the
-    round chosen."""
+    """Each trained round's controller flown on the drawn pairs (stage 4 of reproduce's docstring): its score,
+    and the round chosen."""
     pairs = row.out / "select_pairs.toml"
     text = random_pairs(scenario, row.schedule.select_pairs, row.schedule.select_seed)
     atomic_write(pairs, lambda fh: fh.write(text.encode()))
     drawn = load_scenario(pairs)
     scores = {}
-    for r, controller in enumerate(controllers):
-        jobs = plan(drawn, [f"yaw_{row.yaw}"], [row.config], str(controller), 1, row.seed, None)
+    marks = {r: diverged_path(row.out, r) for r in range(len(controllers))}
+    diverged = {r: json.loads(mark.read_text())["error"] for r, mark in marks.items() if mark.exists()}
+    for r in trained_rounds(row.out, len(controllers) - 1):
+        jobs = plan(drawn, [f"yaw_{row.yaw}"], [row.config], str(controllers[r]), 1, row.seed, None)
         results = run_all(jobs, row.workers, row.address)
         # A success whose final second was cut off has no final error.
         errors = [x.final_position_error_cm for x in results if x.success and math.isfinite(x.final_position_error_cm)]
@@ -127,7 +146,7 @@ def select(controllers: list[Path], scenario: Scenario, row: Row) -> dict:
                      "final_error_cm": sum(errors) / len(errors) if errors else None}  # fmt: skip
         print(f"[select] round {r}: {scores[r]}", flush=True)
     return {"pairs": str(pairs), "count": row.schedule.select_pairs, "seed": row.schedule.select_seed,
-            "rounds": scores, "chosen": best_round(scores)}  # fmt: skip
+            "rounds": scores, "chosen": best_round(scores), "diverged": diverged}  # fmt: skip
 
 
 def best_round(scores: dict[int, dict]) -> int:
@@ -164,12 +183,13 @@ def eval_dir(row: Row, k: int, variant: str) -> Path:
 
 
 def chosen_round(row: Row, rounds: int) -> int:
-    """The round selection kept (DIR/selection.json), the last one where there was no selection."""
+    """The round selection kept (DIR/selection.json), the last trained one where there was no selection."""
+    trained = trained_rounds(row.out, rounds)
     if row.schedule.select_pairs <= 0 or rounds < 1:
-        return rounds
+        return trained[-1]
     selection = row.out / "selection.json"
     made = json.loads(selection.read_text())
-    asked = (row.schedule.select_pairs, row.schedule.select_seed, {str(r) for r in range(rounds + 1)})
+    asked = (row.schedule.select_pairs, row.schedule.select_seed, {str(r) for r in trained})
     if (made.get("count"), made.get("seed"), set(made["rounds"])) != asked:
         raise ValueError(f"{selection} chose for other --rounds, --select-pairs or --select-seed: remove it, "
                          f"and 'select' from {row.out / 'stages.json'}, to choose again")  # fmt: skip
@@ -211,7 +231,30 @@ def stages(row: Row) -> list[Stage]:
 
     def training(r: int) -> Callable[[], None]:
         warm = out / f"train_r{r - 1}" / "checkpoint.pt" if r else None
-        return lambda: train(later if r else first, data, out / f"train_r{r}", warm_start=warm)
+
+        def work() -> None:
+            if r and r - 1 not in trained_rounds(out, r - 1):
+                return print(f"[train_r{r}] skipped: an earlier round diverged", flush=True)
+            try:
+                train(later if r else first, data, out / f"train_r{r}", warm_start=warm)
+            except TrainingDiverged as e:
+                if not r:  # no controller at all: the row cannot go on
+                    raise
+                # A learnt round that diverges ends the rounds; the row flies the ones before (trained_rounds).
+                print(f"[train_r{r}] diverged, the rounds end here: {e}", flush=True)
+                record = json.dumps({"round": r, "error": str(e)}, indent=1).encode()
+                diverged_path(out, r).parent.mkdir(parents=True, exist_ok=True)
+                atomic_write(diverged_path(out, r), lambda fh: fh.write(record))
+
+        return work
+
+    def unless_diverged(r: int, work: Callable[[], None]) -> Callable[[], None]:
+        def run() -> None:
+            if r not in trained_rounds(out, r):
+                return print(f"[collect_r{r + 1}] skipped: round {r} has no controller, its training diverged")
+            work()
+
+        return run
 
     gpus = int(first.device.startswith("cuda"))  # training on a GPU where the config asks for one
     found = [Stage("collect_pid", (), collection("explore", s.pid_minutes, "pid", s.episode_seconds, 0.0))]
@@ -223,7 +266,7 @@ def stages(row: Row) -> list[Stage]:
         if r < s.rounds and per_round > 0:
             rollout = collection(str(controllers[r]), per_round, f"policy{r + 1}", s.policy_episode_seconds,
                                  s.policy_goal_seconds, s.sample_policy)  # fmt: skip
-            found.append(Stage(f"collect_r{r + 1}", (f"train_r{r}",), rollout))
+            found.append(Stage(f"collect_r{r + 1}", (f"train_r{r}",), unless_diverged(r, rollout)))
     trained = tuple(f"train_r{r}" for r in range(s.rounds + 1))
     if s.select_pairs > 0 and s.rounds > 0:
 

@@ -181,6 +181,34 @@ def test_mocap_dropout_is_flagged_then_hovers_then_lands():
         assert world.sim.state().position_m[2] < 0.2  # it came down instead of flying blind
 
 
+class DivergingPid(PidController):
+    """The PID until `after_s` of flight, then NaN actions, as a learnt controller's diverged filter gives."""
+
+    def __init__(self, after_s: float) -> None:
+        super().__init__()
+        self.after_s, self.t0 = after_s, None
+
+    def act(self, obs, committed, goal, measured=None):
+        actions = super().act(obs, committed, goal, measured)
+        self.t0 = measured.t_s if self.t0 is None else self.t0
+        return np.full_like(actions, np.nan) if measured.t_s - self.t0 >= self.after_s else actions
+
+
+def test_a_controller_that_returns_nan_lands_the_drone_and_the_flight_says_why():
+    with armed_loop(DivergingPid(after_s=4.0)) as (world, loop):
+        records = loop.fly(12.0, GOAL)
+        modes = [r.safe_mode for r in records]
+        faulted = modes.index("land")
+        assert 3.9 < records[faulted].t_s - records[0].t_s < 4.2  # the first NaN step
+        assert set(modes[faulted:]) == {"land"} and not any(modes[:faulted])  # latched: never asked again
+        assert loop.controller_fault == f"the controller returned NaN or inf actions at {records[faulted].t_s:.3f} s"
+        assert all(np.isfinite(r.actions).all() for r in records)  # nothing non-finite reached the FC
+        assert world.sim.state().position_m[2] < 0.2 and len(records) < round(12.0 / 0.072)  # down, and ended
+        loop.controller.after_s = np.inf
+        loop.fly(1.0, GOAL)
+        assert loop.controller_fault == ""  # a new flight starts clean
+
+
 def test_a_dead_fc_link_ends_the_flight_naming_it():
     with armed_loop() as (world, loop):
         world.board.fc.port = None  # the UART wire comes off

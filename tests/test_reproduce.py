@@ -14,13 +14,14 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from harness import cli, pipeline
 from harness.collection import GOAL_XY_M, GoalSchedule, collect
 from harness.pipeline import best_round, publish
 from learner.onboard.episode import load_folder, save_episode
 from learner.onboard.loop import HOVER_HEIGHT_M
 from learner.timing import STEP_S
 from learner.training.synthetic import flight
-from learner.training.train import load_config
+from learner.training.train import TrainingDiverged, load_config, train
 
 ONE_PAIR = """
 time_limit_s = 6.0
@@ -86,6 +87,37 @@ def test_reproduce_smoke_run_hands_real_data_from_stage_to_stage_and_resumes(tmp
     assert list(stages) == ["collect_pid", "train_r0", "collect_r1", "train_r1", "select", "evaluate"]
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and again.stdout.count("done earlier") == 6  # nothing is redone
+
+
+def test_a_learnt_round_whose_training_diverges_ends_the_rounds_and_the_row_flies_the_rounds_before(
+    tmp_path, monkeypatch
+):
+    """Round 1's training stops on a NaN (as the paper preset's Mocap row with yaw does at round 2): the row
+    goes on without it, and every stage after says why it has nothing to do."""
+    scenario = tmp_path / "one.toml"
+    scenario.write_text(ONE_PAIR)
+    out = tmp_path / "run"
+
+    def train_diverging_in_round_1(cfg, data, out_dir, warm_start=None):
+        if out_dir.name == "train_r1":
+            raise TrainingDiverged("iteration 3: loss term 'kl_z' is nan; stopped before updating")
+        return train(cfg, data, out_dir, warm_start=warm_start)
+
+    monkeypatch.setattr(pipeline, "train", train_diverging_in_round_1)
+    argv = ["reproduce", "--out", str(out), "--pid-minutes", "0.4", "--total-minutes", "0.8", "--rounds", "2",
+            "--iterations", "20", "--preset", "tiny", "--episode-seconds", "12", "--policy-episode-seconds", "8",
+            "--policy-goal-seconds", "3", "--scenarios", str(scenario), "--select-pairs", "1",
+            "--workers", "1"]  # fmt: skip
+    assert cli.main(argv) == 0
+    assert json.loads((out / "train_r1" / "diverged.json").read_text())["error"].startswith("iteration 3: loss")
+    assert {e.name.split("-")[0] for e in load_folder(out / "data")} == {"pid", "policy1"}  # no round-2 flights
+    assert not (out / "train_r2").exists()
+    selection = json.loads((out / "selection.json").read_text())
+    assert set(selection["rounds"]) == {"0"} and selection["chosen"] == 0 and set(selection["diverged"]) == {"1"}
+    assert torch.load(out / "models" / "mocapvel-yaw-off.pt", weights_only=True)["provenance"]["round"] == 0
+    assert (out / "eval_learnt_policy_alone" / "report.md").exists()
+    stages = ["collect_pid", "train_r0", "collect_r1", "train_r1", "collect_r2", "train_r2", "select", "evaluate"]
+    assert list(json.loads((out / "stages.json").read_text())) == stages
 
 
 @settings(max_examples=200, deadline=None)

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"flight recorded    {flown / 60:.2f} min, {summary.steps} steps of 72 ms")
     if summary.written:
         print(f"mean reward        {summary.mean_reward:.3f} per step")
-    print(f"degraded episodes  {summary.degraded} (stale streams forced a hover or landing)")
+    print(f"degraded episodes  {summary.degraded} (stale streams or a controller fault forced a hover or landing)")
     print(f"wall time          {summary.wall_s:.1f} s: {flown / max(summary.wall_s, 1e-9):.1f} x real time")
     if args.record is not None:
         print(f"recordings         {args.record}/<episode>.rrd (rerun FILE.rrd)")

@@ -5,7 +5,10 @@ where they stopped):
   1. collect  `--pid-minutes` of PID exploration flight (the paper: about 10 minutes);
   2. train    the model, then the controller, on everything recorded so far;
   3. rounds   collect more flight with the learnt controller and train on, from where the last training
-              stopped, until `--total-minutes` (the paper: about 30 minutes, some 25,000 model steps);
+              stopped, until `--total-minutes` (the paper: about 30 minutes, some 25,000 model steps). An
+              episode whose controller returns NaN or inf actions lands there and is kept. A round whose
+              training diverges (a NaN or inf loss or gradient) ends the rounds: DIR/train_r<N>/diverged.json
+              says why, the stages after it are skipped, and the rounds before go on to stages 4 and 5;
   4. select   one round's controller: each round trains a fresh policy and critic, and a later one can fly
               worse. Each flies `--select-pairs` pairs drawn for this (`flyhil pairs --seed --select-seed`:
               neither the scenario file's nor the drawn check pairs of seeds 1 and 2), with its goal trim; the

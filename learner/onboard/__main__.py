@@ -228,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         "final_position_m": [float(v) for v in records[-1].position] if records else None,
         "heights_m": heights,
         "stale_steps": sum(bool(r.stale) for r in records),
+        "controller_fault": loop.controller_fault,
         "tof_faults": [str(f) for f in faults.values()],
         "stopped": bool(stop),
         "timing": timing.summary(samples),

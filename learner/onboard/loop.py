@@ -91,7 +91,7 @@ class StepRecord:
     velocity: np.ndarray
     yaw: float
     stale: tuple[str, ...]
-    safe_mode: str  # "" normal, "hover" controller bypassed, "land" landing
+    safe_mode: str  # "" normal, "hover" controller bypassed, "land" landing (stale streams, or a controller fault)
     armed: bool
 
 
@@ -164,6 +164,7 @@ class OnboardLoop:
                                      period_ms=r.period_ms)  # fmt: skip
         self.armed = False
         self.arming_flags = 0
+        self.controller_fault = ""  # why the last flight landed on a controller's non-finite actions, if it did
         self._last_reply_s = 0.0
         self._aux = AUX_LOW
 
@@ -269,6 +270,7 @@ class OnboardLoop:
         flying, chosen, previous = zeros, zeros, zeros
         stale_run, stale_since = 0, None
         safe_mode = ""
+        self.controller_fault = ""
         t0 = self.clock.now()
         n_ticks = round(seconds / SUB_STEP_S)
         for tick in range(n_ticks + 1):
@@ -288,7 +290,7 @@ class OnboardLoop:
                 stale_run = stale_run + 1 if needed_stale else 0
                 stale_since = (stale_since or t) if needed_stale else None
                 previous, flying = flying, chosen
-                if stale_since is not None and t - stale_since >= self.config.stale_disarm_s:
+                if self.controller_fault or (stale_since is not None and t - stale_since >= self.config.stale_disarm_s):
                     safe_mode = "land"
                 elif stale_run >= self.config.stale_hover_steps:
                     safe_mode = "hover"
@@ -301,10 +303,14 @@ class OnboardLoop:
                 else:
                     committed = np.stack([previous, flying])
                     chosen = np.asarray(self.controller.act(obs, committed, goal, self.streams.measured()), np.float64)
-                    if chosen.shape != (SUB_ACTIONS, 4) or not np.all(np.isfinite(chosen)):
-                        what = "NaN or inf" if chosen.size and not np.all(np.isfinite(chosen)) else "finite"
-                        raise FlightError(f"the controller returned actions of shape {chosen.shape} ({what}) at "
-                                          f"{t:.3f} s; expected (8, 4) finite numbers")  # fmt: skip
+                    if chosen.shape != (SUB_ACTIONS, 4):
+                        raise FlightError(f"the controller returned actions of shape {chosen.shape} at {t:.3f} s; "
+                                          "expected (8, 4)")  # fmt: skip
+                    if not np.all(np.isfinite(chosen)):
+                        # A filter that diverged stays diverged: land for the rest of the flight, and say so.
+                        self.controller_fault = f"the controller returned NaN or inf actions at {t:.3f} s"
+                        safe_mode, chosen = "land", zeros.copy()
+                        chosen[:, 3] = -1.0
                     chosen = np.clip(chosen, -1.0, 1.0)
                 position, velocity, yaw = self._truth()
                 rec = StepRecord(t, obs, flying.copy(), np.asarray(goal, dtype=np.float64), position, velocity, yaw,

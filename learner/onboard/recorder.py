@@ -65,6 +65,7 @@ def episode_from_flight(
             "code_version": code_version(),
             "stale_steps": int(sum(bool(rec.stale) for rec in records)),
             "safe_mode_steps": int(sum(bool(rec.safe_mode) for rec in records)),
+            "controller_fault": loop.controller_fault,
             "t0_s": float(records[0].t_s),
             **meta,
         },
