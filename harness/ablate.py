@@ -32,6 +32,7 @@ import math
 import os
 import re
 import shlex
+import statistics
 import time
 from argparse import Namespace
 from contextlib import redirect_stderr, redirect_stdout
@@ -155,6 +156,8 @@ class Variant:
     overlay: dict[str, Any]
     departure: str | None = None
     why: str | None = None  # why it carries other departures ([[needs]])
+    against: str | None = None  # the variant it changes: its direction's base, or an explicit variant's base
+    sign: str = ""  # "+": the departure added to the paper preset; "-": removed from the default one
 
 
 @dataclass(frozen=True)
@@ -309,10 +312,10 @@ def variants(ab: Ablation, where: Path, doc: Path = DOC) -> list[Variant]:
                 word = "+" if sign == "+" else "−"
                 label = f"{base} {word} {d.name}" + (f" (with {'; '.join(g.name for g in group[1:])})" if need else "")
                 found.append(Variant(f"{base}{sign}{d.keys[0]}", label, getattr(ab, base), _nested(overlay), d.name,
-                                     need.why if need else None))  # fmt: skip
+                                     need.why if need else None, base, sign))  # fmt: skip
     for v in ab.variants:
         found.append(Variant(v.name, v.label or f"{v.base} + {', '.join(v.set)}", getattr(ab, v.base),
-                             parse_set(list(v.set))))  # fmt: skip
+                             parse_set(list(v.set)), against=v.base))  # fmt: skip
     names = [v.name for v in found]
     if dupes := sorted({n for n in names if names.count(n) > 1}):
         raise ValueError(f"{where}: two variants of one name {dupes}: rename one of the [[variants]]")
@@ -553,6 +556,50 @@ def seed_figures(cell: Cell, files: tuple[str, ...]) -> dict[str, float]:
             "flights": len(flights)}  # fmt: skip
 
 
+def difference(base: list[float], variant: list[float]) -> tuple[float, float]:
+    """mean(variant) - mean(base) across training seeds, and the seed-to-seed spread it is read against:
+    sqrt(sd_base^2 + sd_variant^2), the population sds of the finite values (NaN where either has none)."""
+    b, v = [x for x in base if math.isfinite(x)], [x for x in variant if math.isfinite(x)]
+    if not b or not v:
+        return math.nan, math.nan
+    return statistics.fmean(v) - statistics.fmean(b), math.hypot(statistics.pstdev(b), statistics.pstdev(v))
+
+
+def reading(benefit: float, spread: float) -> str:
+    """What a benefit (better when positive) says against the spread of the seeds."""
+    if not math.isfinite(benefit):
+        return "–"
+    if abs(benefit) <= spread:
+        return "within the spread"
+    return "helps" if benefit > 0 else "hurts"
+
+
+def verdicts(ab: Ablation, found: list[Cell]) -> list[dict]:
+    """Each departure's benefit over all of the table's flights, against the spread across training seeds: for
+    `default − D`, what the default preset loses without D; for `paper + D`, what the paper preset gains with
+    it (success rate in points, final position error in cm, each positive where D is better). A variant of
+    the file's own is read as a change to its base. Only seeds finished in both rows count."""
+    files = tuple(f for fs in ab.evaluations.values() for f in fs)
+    per_seed = {(c.variant.name, c.seed): seed_figures(c, files) for c in found if c.record.exists()}
+    rows = []
+    for v in {c.variant.name: c.variant for c in found}.values():
+        if v.against is None:
+            continue
+        seeds = [s for s in ab.seeds if (v.name, s) in per_seed and (v.against, s) in per_seed]
+        if not seeds:
+            continue
+        sign = -1.0 if v.sign == "-" else 1.0  # removing D: its benefit is what the variant lost
+        row = {"variant": v.label, "against": v.against, "seeds": len(seeds)}
+        for key, better in (("success", 1.0), ("error", -1.0)):
+            d, spread = difference(
+                [per_seed[v.against, s][key] for s in seeds], [per_seed[v.name, s][key] for s in seeds]
+            )
+            row[f"{key}_benefit"], row[f"{key}_spread"] = sign * better * d + 0.0, spread  # + 0.0: no "-0"
+            row[f"{key}_reading"] = reading(sign * better * d, spread)
+        rows.append(row)
+    return rows
+
+
 def table_rows(ab: Ablation, found: list[Cell], collections: dict[int, Row]) -> list[dict]:
     """One row per variant: mean ± sd across its finished seeds of each group's figures, and its compute."""
     shared_s = {s: Stages(r.out / "stages.json").done.get("collect_pid", 0.0) for s, r in collections.items()}
@@ -645,6 +692,20 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
     if moot:
         lines += ["", "Not run under `round0` (they change nothing before round 1): "
                   + "; ".join(v.label for v in moot) + "."]  # fmt: skip
+    if read := verdicts(ab, found):
+        lines += ["", "## What each departure is worth", "",
+                  "Over all of the table's flights, each seed's figures beside its base row's with the same seed: "
+                  "the benefit of the departure (for `default − D`, what removing it cost; for `paper + D`, what "
+                  "adding it gained; a variant of the file's own, what it changed), positive where the departure "
+                  "is better, beside the spread across seeds, sqrt(sd_base² + sd_variant²). A benefit larger than "
+                  "its spread is read as helps or hurts, a smaller one as within the spread.", "",
+                  "| Variant | Against | Seeds | Success [points] | Reading | Position [cm] | Reading |",
+                  "|---|---|---|---|---|---|---|"]  # fmt: skip
+        for r in read:
+            cells_ = [f"{r[f'{k}_benefit']:+.{d}f} ± {r[f'{k}_spread']:.{d}f}" if math.isfinite(r[f"{k}_benefit"])
+                      else "–" for k, d in (("success", 0), ("error", 2))]  # fmt: skip
+            lines.append(f"| {r['variant']} | {r['against']} preset | {r['seeds']} | {cells_[0]} | "
+                         f"{r['success_reading']} | {cells_[1]} | {r['error_reading']} |")  # fmt: skip
     table = out / "table.md"
     atomic_write(table, lambda fh: fh.write(("\n".join(lines) + "\n").encode()))
     return table

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -16,9 +18,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_mbac import parts
 
-from harness.ablate import DOC, Ablation, cells, departures, load_ablation, resolved, variants
+from harness.ablate import DOC, Ablation, cells, departures, difference, load_ablation, reading, resolved, variants
 from harness.cli import main
 from harness.results import mean_std, read_flights
 from learner.onboard.episode import load_folder
@@ -120,12 +124,14 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
     with (smoke / "table.csv").open(newline="") as fh:
         table = list(csv.DictReader(fh))
     assert [t["variant"] for t in table] == ["default", "default-agent.gamma"]
+    rates = {}
     for t in table:
         per_seed = []
         for seed in (0, 1):
             fs = read_flights(smoke / "cells" / t["variant"] / f"seed{seed}" / "flights_smoke-pair.csv", "yaw_off",
                               "mocapvel")  # fmt: skip
             per_seed.append((100 * sum(f.success for f in fs) / len(fs), sum(f.hit_wall for f in fs)))
+        rates[t["variant"]] = [s for s, _ in per_seed]
         assert t["seeds"] == "2/2" and t["smoke_success"] == mean_std([s for s, _ in per_seed], 0)
         assert t["smoke_walls"] == mean_std([w for _, w in per_seed], 1)
         walls = [records[f"cells/{t['variant']}/seed{s}"]["wall_s"] for s in (0, 1)]
@@ -134,6 +140,26 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
     assert (
         "Protocol `round0`" in md and "scaled by 0.25" in md and "| default − Discount 0.9 | 2/2 | 15 / 5 / 5 |" in md
     )
+    # The departure's worth: what removing it cost each seed, against its spread across the seeds.
+    cost, spread = difference(rates["default-agent.gamma"], rates["default"])
+    line = f"| default − Discount 0.9 | default preset | 2 | {cost:+.0f} ± {spread:.0f} | {reading(cost, spread)} |"
+    assert "## What each departure is worth" in md and line in md
+
+
+@settings(max_examples=300, deadline=None)
+@given(base=st.lists(st.floats(0, 100), min_size=1, max_size=5), shift=st.floats(-100, 100),
+       noise=st.lists(st.floats(-5, 5), min_size=5, max_size=5))  # fmt: skip
+def test_a_benefit_is_the_difference_of_the_seed_means_read_against_both_rows_spread(base, shift, noise):
+    variant = [b + shift + n for b, n in zip(base, noise, strict=False)]
+    d, spread = difference(base, variant)
+    assert d == pytest.approx(statistics.fmean(variant) - statistics.fmean(base), abs=1e-9)
+    assert spread == pytest.approx(math.hypot(statistics.pstdev(base), statistics.pstdev(variant)), abs=1e-9)
+    word = reading(d, spread)
+    assert word == ("within the spread" if abs(d) <= spread else "helps" if d > 0 else "hurts")
+    if len(base) == 1:  # one seed has no spread: any difference reads as helps or hurts, none as within
+        assert spread == 0 and (word == "within the spread") == (d == 0)
+    assert difference([], variant) == pytest.approx((math.nan, math.nan), nan_ok=True)
+    assert reading(math.nan, spread) == "–"
 
 
 def test_a_commit_of_the_ablation_folder_keeps_the_records_and_no_checkpoints_or_episodes(smoke, tmp_path):
