@@ -45,10 +45,11 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from learner.model import scan
 from learner.model.reward import CONTROL_WEIGHT, VELOCITY_WEIGHT, YAW_WEIGHT
 
-VAR_FLOOR = 1e-5
-VAR_CEIL = 1e4
+VAR_FLOOR = scan.VAR_FLOOR
+VAR_CEIL = scan.VAR_CEIL
 OBS_CLIP = 10.0
 
 
@@ -252,14 +253,13 @@ class Filter(nn.Module):
 
         The same steps as `filter_step`, arranged for speed: everything that does not depend on the state
         (the measurements' precisions, the controls' share of the s network's first layer and of every B^(i) u)
-        is computed for all steps at once, time-major, and handed to the steps by `unbind` (whose backward is
-        one stack, where indexing's is a zero-filled tensor per step)."""
+        is computed for all steps at once, time-major, and the steps run in `learner.model.scan`, whose
+        backward is written out by hand."""
         u = u.clamp(-1.0, 1.0)
         cfg = self.cfg
         nz, ns = cfg.z_dim, cfg.s_dim
         h_mean, h_var = self.initial(x[:, : cfg.init_window], u[:, : cfg.init_window])
         z, s = self.start(h_mean if mean_only else sample(h_mean, h_var))
-        zs, ss = [z], [s]
         # Measurements of x_1.. and the controls u_0.. that drive the steps, time-major (T-1, B, .).
         mean, var = self.meas(x[:, 1:].transpose(0, 1).clamp(-OBS_CLIP, OBS_CLIP))
         prec = 1.0 / var
@@ -269,39 +269,18 @@ class Filter(nn.Module):
         first_sz = lin[0].weight[:, : ns + nz].t()
         first_u = F.linear(u_steps, lin[0].weight[:, ns + nz :], lin[0].bias)
         trans = self.transition()
-        mixed_u = trans.mix_u(u_steps)
-        shift = self.s_trans.var_shift
-        rows = zip(prec[..., :nz].unbind(0), weighted[..., :nz].unbind(0), prec[..., nz:].unbind(0),
-                   weighted[..., nz:].unbind(0), first_u.unbind(0), mixed_u.unbind(0), strict=True)  # fmt: skip
-        z_post_m, z_post_v, z_prior_m, z_prior_v = [], [], [], []
-        s_post_m, s_post_v, s_prior_m, s_prior_v = [], [], [], []
-        for pz, wz, ps, ws, fu, mu in rows:
-            # p(s_t | s_{t-1}, z_{t-1}, u_{t-1}): the s network, its first layer's control share precomputed.
-            h = torch.addmm(fu, torch.cat([s, z], -1), first_sz)
-            for layer in lin[1:]:
-                h = F.linear(h.relu(), layer.weight, layer.bias)
-            sm, raw = h.chunk(2, dim=-1)
-            sv = bounded_var(raw + shift)
-            # fused with q_meas(s_t | x_t) (`fuse`, the measurement's side precomputed)
-            prior_prec = 1.0 / sv
-            spv = 1.0 / (prior_prec + ps)
-            spm = spv * (sm * prior_prec + ws)
-            s = spm if mean_only else sample(spm, spv)
-            zm, zv = trans.step(z, s, mu)
-            prior_prec = 1.0 / zv
-            zpv = 1.0 / (prior_prec + pz)
-            zpm = zpv * (zm * prior_prec + wz)
-            z = zpm if mean_only else sample(zpm, zpv)
-            zs.append(z)
-            ss.append(s)
-            for lst, v in ((z_post_m, zpm), (z_post_v, zpv), (z_prior_m, zm), (z_prior_v, zv), (s_post_m, spm),
-                           (s_post_v, spv), (s_prior_m, sm), (s_prior_v, sv)):  # fmt: skip
-                lst.append(v)
-        out = {"z": torch.stack(zs, 1), "s": torch.stack(ss, 1), "h": (h_mean, h_var)}
-        for key, (lm, lv) in (("z_post", (z_post_m, z_post_v)), ("z_prior", (z_prior_m, z_prior_v)),
-                              ("s_post", (s_post_m, s_post_v)), ("s_prior", (s_prior_m, s_prior_v))):  # fmt: skip
-            out[key] = (torch.stack(lm, 1), torch.stack(lv, 1))
-        return out
+        steps = (first_u, u_steps, prec[..., :nz], weighted[..., :nz], prec[..., nz:], weighted[..., nz:])
+        weights = (first_sz, trans.alpha_w, trans.alpha_b, torch.cat([trans.a_flat, trans.b_flat]), trans.c,
+                   *(p for layer in lin[1:] for p in (layer.weight, layer.bias)))  # fmt: skip
+        shape = scan.Shape(cfg.bases, cfg.residual, self.s_trans.var_shift, mean_only)
+        if torch.is_grad_enabled():
+            stacked = scan.FilterScan.apply(shape, z, s, *steps, *weights)
+        else:
+            stacked = scan.forward(shape, z, s, steps, weights)
+        z_all, s_all, zpm, zpv, zm, zv, spm, spv, sm, sv = (v.transpose(0, 1) for v in stacked)
+        return {"z": torch.cat([z.unsqueeze(1), z_all], 1), "s": torch.cat([s.unsqueeze(1), s_all], 1),
+                "h": (h_mean, h_var), "z_post": (zpm, zpv), "z_prior": (zm, zv), "s_post": (spm, spv),
+                "s_prior": (sm, sv)}  # fmt: skip
 
 
 class Transition:
