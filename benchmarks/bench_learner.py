@@ -8,7 +8,9 @@ Prints one figure per line, each followed by a baseline measured in the same run
                           every step (learner.onboard.tof_position); baseline: the onboard step above
   model_iters_per_s       model updates (ELBO + reward, backprop through 40 steps, Adam) at batch 64;
                           baselines: today's implementation before the speed work (benchmarks/reference.py),
-                          and a deterministic GRU of the same width trained on the same windows
+                          the same update with autograd through the filter's scan instead of its hand-written
+                          backward (learner/model/scan.py), and a deterministic GRU of the same width trained on
+                          the same windows
   controller_iters_per_s  actor + critic updates (filter pass, the preset's 25 imagined steps, both optimisers) at
                           batch 128;
                           baselines: the implementation before the speed work, and the same with a 1-step horizon
@@ -45,7 +47,7 @@ from learner.training.train import TrainConfig, imagination_starts, load_config
 from learner.training.windows import Windows
 
 sys.path.insert(0, str(Path(__file__).parent))
-from reference import reference_controller, reference_filter
+from reference import autograd_scan, reference_controller, reference_filter
 
 
 def per_second(fn, repeats: int) -> float:
@@ -228,9 +230,15 @@ def main() -> None:
         loss.backward()
         gru_opt.step()
 
-    r = alternating({"new": model_step, "today": reference(model_step), "gru": gru_step}, args.repeats, args.rounds)
+    def autograd_step():
+        with autograd_scan():
+            model_step()
+
+    fns = {"new": model_step, "today": reference(model_step), "autograd": autograd_step, "gru": gru_step}
+    r = alternating(fns, args.repeats, args.rounds)
     print(f"model_iters_per_s {r['new']:.2f}  baseline_today_iters_per_s {r['today']:.2f}  "
-          f"ratio {r['new'] / r['today']:.2f}  baseline_gru_iters_per_s {r['gru']:.2f}  "
+          f"ratio {r['new'] / r['today']:.2f}  baseline_autograd_scan_iters_per_s {r['autograd']:.2f}  "
+          f"ratio {r['new'] / r['autograd']:.2f}  baseline_gru_iters_per_s {r['gru']:.2f}  "
           f"(batch {cfg.model_batch}, {threads} threads)")  # fmt: skip
 
     agent_step = agent_updater(s)

@@ -1,7 +1,8 @@
 """Today's implementation before the speed work of issue 26, kept callable as the benchmarks' baseline: the
 window filter as a loop of per-step `filter_step`s indexing each step out of the batch, and the z transition
 as two einsums per step over all m bases (`z_trans_reference`). `reference_filter()` swaps them into
-learner.model.vld.Filter for the duration of a `with` block.
+learner.model.vld.Filter for the duration of a `with` block. `autograd_scan()` keeps today's scan but lets
+autograd differentiate it, instead of its hand-written backward.
 
     with reference_filter():
         model_loss(...)          # computed as the code of commit c8f1689 computed it
@@ -15,6 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from learner.model import scan
 from learner.model.vld import VAR_CEIL, VAR_FLOOR, Filter, fuse, sample
 
 
@@ -71,6 +73,18 @@ def reference_filter():
         yield
     finally:
         Filter.run, Filter.prior_step, Filter.filter_step = saved
+
+
+@contextlib.contextmanager
+def autograd_scan():
+    """Filter.run's scan differentiated by autograd through the same forward (learner.model.scan.forward),
+    in place of its hand-written backward (FilterScan): what the hand-written backward gained."""
+    saved = scan.FilterScan.apply
+    scan.FilterScan.apply = lambda shape, z, s, *t: scan.forward(shape, z, s, t[:6], t[6:])
+    try:
+        yield
+    finally:
+        scan.FilterScan.apply = saved
 
 
 class ModuleNets:

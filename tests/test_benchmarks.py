@@ -19,7 +19,8 @@ def test_the_learner_benchmark_prints_each_figure_beside_its_baseline():
     assert run.returncode == 0, run.stderr
     figures = dict(re.findall(r"(\w+) ([0-9.]+)", run.stdout))
     for name in ("onboard_step_ms", "baseline_one_mlp_ms", "tof_fix_ms", "baseline_onboard_step_ms",
-                 "model_iters_per_s", "baseline_gru_iters_per_s", "controller_iters_per_s",
+                 "model_iters_per_s", "baseline_autograd_scan_iters_per_s", "baseline_gru_iters_per_s",
+                 "controller_iters_per_s",
                  "baseline_horizon1_iters_per_s"):  # fmt: skip
         assert float(figures[name]) > 0, run.stdout
 
