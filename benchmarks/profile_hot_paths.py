@@ -1,12 +1,13 @@
 """cProfile of the hot paths at the mocapvel preset's sizes, one thread (docs/experiments/speed.md).
 
-    python benchmarks/profile_hot_paths.py [model|controller|onboard|loop|loop_lidar|loop_split|loop_lidar_split|tof]
-        [--top 25]
+    python benchmarks/profile_hot_paths.py
+        [model|model_matmuls|controller|onboard|loop|loop_lidar|loop_split|loop_lidar_split|tof] [--top 25]
 
 model:      model updates (model_loss, backward, clip, Adam) at batch 64, windows of 40
 controller: actor + critic updates (filter pass for the starts, 25 imagined steps, both optimisers), batch 128
 onboard:    the LearntController's filter + policy step at batch 1
 tof:        the ToF position fix of a hovering drone
+model_matmuls: no cProfile; torch.profiler's matrix products of a model update, each with its rate in GFLOP/s
 loop:       the lockstep loop (sim, FC, devices, drivers, streams, PID) for 10 s of airborne flight, MocapVel
 loop_lidar: the same, LiDARVel
 loop_split, loop_lidar_split: no profiler; the loop's thread CPU time per simulated second, beside the FC board and
@@ -124,6 +125,31 @@ def loop_split(config: str, rounds: int = 5) -> None:
     flight.close()
 
 
+def matmul_rates(repeats: int = 5, top: int = 25) -> None:
+    """torch.profiler over model updates: each matrix product by its shapes, with its calls per update, its
+    time and its rate in GFLOP/s, and the update's total time beside the products' (one thread)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    fn, _ = workload("model")
+    fn()
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+        for _ in range(repeats):
+            fn()
+    flop = {"aten::mm": lambda a, b: 2 * a[0] * a[1] * b[1], "aten::addmm": lambda _, a, b: 2 * a[0] * a[1] * b[1],
+            "aten::addmm_": lambda _, a, b: 2 * a[0] * a[1] * b[1],
+            "aten::bmm": lambda a, b: 2 * a[0] * a[1] * a[2] * b[2]}  # fmt: skip
+    events = prof.key_averages(group_by_input_shape=True)
+    total_ms = sum(e.self_cpu_time_total for e in events) / 1e3 / repeats
+    rows = [(e.self_cpu_time_total / 1e3 / repeats, e.count // repeats, e.key, e.input_shapes,
+             flop[e.key](*e.input_shapes[:3]) * e.count / repeats) for e in events if e.key in flop]  # fmt: skip
+    mm_ms, gflop = sum(r[0] for r in rows), sum(r[4] for r in rows) / 1e9
+    print(f"# model update: {total_ms:.1f} ms of operators, of it {mm_ms:.1f} ms matrix products of {gflop:.2f} "
+          f"GFLOP ({gflop / mm_ms * 1e3:.0f} GFLOP/s; {gflop / total_ms * 1e3:.0f} over the whole update)")
+    print("  ms/update  calls  GFLOP/s  operator  shapes")
+    for ms, calls, key, shapes, f in sorted(rows, key=lambda r: -r[0])[:top]:
+        print(f"  {ms:9.2f} {calls:6d} {f / ms / 1e6:8.0f}  {key}  {shapes[:3]}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("path")
@@ -131,6 +157,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.path in ("loop_split", "loop_lidar_split"):
         return loop_split("mocapvel" if args.path == "loop_split" else "lidarvel")
+    if args.path == "model_matmuls":
+        return matmul_rates(top=args.top)
     fn, repeats = workload(args.path)
     fn()  # warm-up
     prof = cProfile.Profile()

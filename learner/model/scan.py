@@ -152,7 +152,7 @@ class FilterScan(torch.autograd.Function):
             # zv = clamp(alpha C + floor); zm = (z +) sum_i alpha_i (A_i z + B_i u)
             g_zvu[t] = gzvu = gzv * (alpha @ c + VAR_FLOOR <= VAR_CEIL)
             gzm = g_zm[t] + gn * qp
-            galpha = gzvu @ c.t() + torch.bmm(per, gzm.unsqueeze(-1)).squeeze(-1)
+            galpha = gzvu @ c.t() + (per * gzm.unsqueeze(1)).sum(-1)  # a batched product is slower here
             gper = (alpha.unsqueeze(-1) * gzm.unsqueeze(1)).flatten(1)
             g_ab.addmm_(zu.t(), gper)
             gz_in = gper @ a_flat.t()
