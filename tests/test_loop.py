@@ -23,6 +23,7 @@ from learner.onboard.episode import load_folder, read_index
 from learner.onboard.loop import FlightError, LoopConfig, OnboardLoop
 from learner.onboard.msp import commands as msp
 from learner.onboard.pid import PidController
+from learner.onboard.recorder import episode_from_flight
 
 GOAL = np.array([0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0])  # hover 1 m over the centre
 TARGET = GOAL[:3]
@@ -207,6 +208,14 @@ def test_a_controller_that_returns_nan_lands_the_drone_and_the_flight_says_why()
         loop.controller.after_s = np.inf
         loop.fly(1.0, GOAL)
         assert loop.controller_fault == ""  # a new flight starts clean
+
+
+def test_a_recorded_flight_that_landed_on_nan_actions_keeps_its_steps_and_says_why():
+    flight = fly("controllers:NanController", LoopConfig(), Start(position_m=(0.0, 0.0, None)), GOAL, 6.0, seed=1)
+    ep = episode_from_flight("nan", flight.loop, flight.records, 1, False, {})
+    assert ep.meta["controller_fault"].startswith("the controller returned NaN or inf actions at")
+    assert 5 <= len(ep) < round(6.0 / 0.072) and ep.meta["safe_mode_steps"] >= 1 and ep.meta["stale_steps"] == 0
+    assert np.isfinite(ep.actions).all() and np.isfinite(ep.obs).all()
 
 
 def test_a_dead_fc_link_ends_the_flight_naming_it():

@@ -337,11 +337,11 @@ class OnboardLoop:
         self.arm()
         records = self.fly(seconds, goal, on_step=on_step)
         if land:
-            flier = self.controller
+            flier, fault = self.controller, self.controller_fault  # the controller's flight's, not the landing's
             lander = PidController(limits=self.config.limits)
             lander.land(self.streams.measured())
             self.controller = lander
             self.fly(3.0, goal)
             self.disarm()
-            self.controller = flier
+            self.controller, self.controller_fault = flier, fault
         return identity, records
