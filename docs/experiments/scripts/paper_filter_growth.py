@@ -2,7 +2,7 @@
 controller flown in lockstep for SECONDS towards a fixed hover goal, with its policy sampled as the paper's
 collection samples it (or its mean with --mean). Every few seconds it prints the norm of the filtered z and the
 spectral radius of the transition's A_t = sum_i alpha_t^(i) A^(i) at that step (alpha_t = sigmoid(W s_t + b),
-learner/model/vld.py), until the flight ends or the controller's actions stop being finite.
+learner/model/vld.py), until the flight ends, or the controller's actions stop being finite and the loop lands.
 
     .venv/bin/python docs/experiments/scripts/paper_filter_growth.py CONTROLLER.pt --config mocapvel --yaw on
 """
@@ -53,7 +53,7 @@ def main() -> None:
             try:
                 fly(controller, loop_config, Start(position_m=(0.5, -0.5, None)), goal, args.seconds, seed=seed,
                     on_step=on_step, on_loop=loops.append, sample=not args.mean)  # fmt: skip
-                end = "flew to the end"
+                end = f"landed: {loops[0].controller_fault}" if loops[0].controller_fault else "flew to the end"
             except FlightError as e:
                 end = f"FlightError: {e}"
             t0 = norms[0][0] if norms else 0.0
