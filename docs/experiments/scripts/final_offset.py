@@ -9,7 +9,8 @@ window after a success, harness/metrics.py), the mean of each vector (cage frame
 
 offset = belief + settle + trim, exactly, at every step. Also: the trim's gate (share of the second it integrated),
 and the policy's perceived offset, |goal seen - position| from its relative-goal features (the mocap's position
-where relative_position is "mocap", else the read-out's).
+where relative_position is "mocap", else the read-out's). A model with no readout (the paper preset's reward
+head) has the error alone.
 
     .venv/bin/python docs/experiments/scripts/final_offset.py DIR/recordings [DIR/recordings ...]
 """
@@ -36,6 +37,10 @@ def flight(path: Path) -> dict:
     t, err = series(d, "error/position_m")
     end = t[-1]
     keep = t > end - WINDOW_S + 1e-9
+    if "flight_time" not in d["belief/position/x"]:  # a model with no readout (the paper preset's): the error alone
+        nan = np.full(3, np.nan)
+        return {"flight": path.stem, "end_s": end, "error": 100.0 * err[keep, 0].mean(), "offset": nan,
+                "belief": nan, "settle": nan, "trim": nan, "gate": np.nan, "perceived": np.nan}  # fmt: skip
     tb, _ = series(d, "belief/position/x")
     kb = tb > end - WINDOW_S + 1e-9
     truth = np.stack([series(d, f"belief/position/{a}")[1][kb, 0] for a in "xyz"], 1)
