@@ -108,6 +108,19 @@ def forward(shape: Shape, z: Tensor, s: Tensor, steps: tuple[Tensor, ...], weigh
     return tuple(torch.stack(v) for v in outs)
 
 
+def fused_sample_backward(g_sample: Tensor, g_mean: Tensor, g_var: Tensor, eps: Tensor | None, var: Tensor,
+                          prior_mean: Tensor, prior_prec: Tensor, weighted: Tensor) -> tuple[Tensor, ...]:  # fmt: skip
+    """Back through one step's fusion and sample: mean = var (prior_mean prior_prec + weighted), var = 1 /
+    (prior_prec + meas_prec), sample = mean + sqrt(var) eps, given the gradients of the sample, the mean and the
+    variance. Returns the gradients of prior_mean, prior_prec, weighted and meas_prec."""
+    g_mean = g_mean + g_sample
+    g_var = g_var if eps is None else g_var + g_sample * eps / (2 * var.sqrt())
+    g_var = g_var + g_mean * (prior_mean * prior_prec + weighted)
+    g_weighted = g_mean * var
+    g_meas_prec = -g_var * var * var
+    return g_weighted * prior_prec, g_weighted * prior_mean + g_meas_prec, g_weighted, g_meas_prec
+
+
 class FilterScan(torch.autograd.Function):
     """`forward` with the backward below: FilterScan.apply(shape, z0, s0, n_steps, *steps, *weights)."""
 
@@ -141,17 +154,12 @@ class FilterScan(torch.autograd.Function):
         for t in reversed(range(n_steps)):
             _, inputs, x, pp, spv, sm, eps_s, _, alpha, per, qp, zpv, zm, eps_z, zu = keep[t]
             gzn, gsn = g_z[t] + carry_z, g_s[t] + carry_s
-            # z_t = zpm + sqrt(zpv) eps; zpm = zpv (zm qp + wz); zpv = 1 / (qp + pz); qp = 1 / zv
-            gzpm = g_zpm[t] + gzn
-            gzpv = g_zpv[t] if eps_z is None else g_zpv[t] + gzn * eps_z / (2 * zpv.sqrt())
-            gzpv = gzpv + gzpm * (zm * qp + wz[t])
-            gn = gzpm * zpv
-            g_wz[t] = gn
-            g_pz[t] = gd = -gzpv * zpv * zpv
-            gzv = g_zv[t] - (gn * zm + gd) * qp * qp
+            # z_t sampled from the z prior (zm, 1 / qp) fused with q_meas; qp = 1 / zv
+            g_fused, g_qp, g_wz[t], g_pz[t] = fused_sample_backward(gzn, g_zpm[t], g_zpv[t], eps_z, zpv, zm, qp, wz[t])
+            gzv = g_zv[t] - g_qp * qp * qp
             # zv = clamp(alpha C + floor); zm = (z +) sum_i alpha_i (A_i z + B_i u)
             g_zvu[t] = gzvu = gzv * (alpha @ c + VAR_FLOOR <= VAR_CEIL)
-            gzm = g_zm[t] + gn * qp
+            gzm = g_zm[t] + g_fused
             galpha = gzvu @ c.t() + (per * gzm.unsqueeze(1)).sum(-1)  # a batched product is slower here
             gper = (alpha.unsqueeze(-1) * gzm.unsqueeze(1)).flatten(1)
             g_ab.addmm_(zu.t(), gper)
@@ -161,17 +169,12 @@ class FilterScan(torch.autograd.Function):
             # alpha = sigmoid(W s_t + b)
             g_la[t] = gla = galpha * alpha * (1 - alpha)
             gsn = gsn + gla @ alpha_w
-            # s_t = spm + sqrt(spv) eps; spm = spv (sm pp + ws); spv = 1 / (pp + ps); pp = 1 / sv
-            gspm = g_spm[t] + gsn
-            gspv = g_spv[t] if eps_s is None else g_spv[t] + gsn * eps_s / (2 * spv.sqrt())
-            gspv = gspv + gspm * (sm * pp + ws[t])
-            gn2 = gspm * spv
-            g_ws[t] = gn2
-            g_ps[t] = gd2 = -gspv * spv * spv
-            gsv = g_sv[t] - (gn2 * sm + gd2) * pp * pp
+            # s_t sampled from the s prior (sm, 1 / pp) fused with q_meas; pp = 1 / sv
+            g_fused, g_pp, g_ws[t], g_ps[t] = fused_sample_backward(gsn, g_spm[t], g_spv[t], eps_s, spv, sm, pp, ws[t])
+            gsv = g_sv[t] - g_pp * pp * pp
             # sv = clamp(softplus(raw + shift) + floor); softplus' = sigmoid (the identity above its threshold)
             graw = gsv * (F.softplus(x) + VAR_FLOOR <= VAR_CEIL) * torch.where(x > 20, 1.0, torch.sigmoid(x))
-            g = torch.cat([g_sm[t] + gn2 * pp, graw], -1)
+            g = torch.cat([g_sm[t] + g_fused, graw], -1)
             for k in reversed(range(len(ws_))):
                 g_layer[k][t] = g
                 g = (g @ ws_[k]) * (inputs[k] > 0)  # through the layer, then its input's ReLU
