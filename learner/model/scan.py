@@ -1,8 +1,8 @@
 """The window filter's scan (`Filter.run`'s loop over the steps) with a backward written out by hand.
 
-The forward is `Filter.filter_step`'s arithmetic, step by step, in the same torch operations and order as
-before: the s prior from the s network, fused with q_meas(s_t | x_t), sampled; alpha_t from s_t; the z prior
-(z +) A_t z + B_t u with variance C_t, fused with q_meas(z_t | x_t), sampled. What does not depend on the state
+The forward is `Filter.filter_step`'s arithmetic, step by step: the s prior from the s network, fused with
+q_meas(s_t | x_t), sampled; alpha_t from s_t; the z prior (z +) A_t z + B_t u with variance C_t, fused with
+q_meas(z_t | x_t), sampled. It draws the same noise in the same order. What does not depend on the state
 comes in precomputed for every step, time-major (T-1, B, .): the controls' share of the s network's first
 layer (`fu`), and the measurements' precisions and precision-weighted means. Every base's A^(i) z + B^(i) u
 is one matrix product a step, of (z, u) with A and B stacked (`ab_flat`): computing every B^(i) u for the
@@ -12,7 +12,8 @@ the fresh memory's page faults cost more than the products (speed.md, section 9)
 Why a hand-written backward: autograd records some fifty nodes a step and computes every layer's weight
 gradient once a step, from a 64-row batch. Here the backward walks the steps once, back to front, for the
 gradients of the state and of the per-step inputs only, and then computes each weight's gradient in one
-matrix product over all the steps' rows (docs/experiments/speed.md, section 9). The gradients are autograd's
+matrix product over all the steps' rows (A and B's is summed step by step, while each step's rows are in
+cache; docs/experiments/speed.md, section 9). The gradients are autograd's
 to float rounding (tests/test_scan.py checks them in float64 with `gradcheck`, and against autograd).
 """
 
@@ -25,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-VAR_FLOOR = 1e-5  # learner.model.vld's: the variances' floor and cap
+VAR_FLOOR = 1e-5  # every variance's floor and cap, here and in learner.model.vld
 VAR_CEIL = 1e4
 
 
