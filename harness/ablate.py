@@ -511,19 +511,24 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
     return failed
 
 
-def run(path: Path, out: Path, address: str | None, cores: int) -> Path:
+def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool = False) -> Path:
     """The ablation of file `path` into folder `out` on Ray (a local Ray of `cores` CPUs without an address):
-    the cells not yet done, then the table; returns the table's path."""
+    the cells not yet done, then the table, also when the run is interrupted; returns the table's path.
+    `table_only`: the table of the cells done so far, running nothing."""
     ab = load_ablation(path)
     check_out_dir(out)
     found, collections, moot = cells(ab, path, out, cores)
+    if table_only:
+        return write_table(out, ab, path, found, collections, moot)
     atomic_write(out / ".gitignore", lambda fh: fh.write(GITIGNORE.encode()))
     atomic_write(out / "ablation.toml", lambda fh: fh.write(path.read_bytes()))
     todo = [c for c in found if not c.record.exists()]
     started = time.perf_counter()
-    failed = run_cells(todo, collections, address, cores, len(found) - len(todo)) if todo else {}
-    _record_run(out, path, address, cores, time.perf_counter() - started)
-    table = write_table(out, ab, path, found, collections, moot)
+    try:
+        failed = run_cells(todo, collections, address, cores, len(found) - len(todo)) if todo else {}
+    finally:  # an interrupted run keeps its compute and the table of the cells it finished
+        _record_run(out, path, address, cores, time.perf_counter() - started)
+        table = write_table(out, ab, path, found, collections, moot)
     if failed:
         raise ValueError(f"{len(failed)} cell(s) failed, logs in {out}/cells/<variant>/seed<N>/logs/: "
                          + "; ".join(f"{k}: {v}" for k, v in failed.items()))  # fmt: skip

@@ -162,6 +162,20 @@ def test_a_benefit_is_the_difference_of_the_seed_means_read_against_both_rows_sp
     assert reading(math.nan, spread) == "–"
 
 
+def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smoke, tmp_path):
+    copy = tmp_path / "smoke"
+    shutil.copytree(smoke, copy, symlinks=True)
+    runs = json.loads((copy / "ablation.json").read_text())["runs"]
+    (copy / "table.md").unlink()
+    shutil.rmtree(copy / "cells" / "default-agent.gamma" / "seed1")  # a cell not finished
+    run = ablate(str(SMOKE), "--table-only", "--out", str(copy))
+    assert run.returncode == 0, run.stderr[-2000:]
+    md = (copy / "table.md").read_text()
+    assert "| default − Discount 0.9 | 1/2 |" in md and "| default preset | 2/2 |" in md
+    assert json.loads((copy / "ablation.json").read_text())["runs"] == runs  # no run recorded
+    assert not (copy / "cells" / "default-agent.gamma" / "seed1").exists()  # and none started
+
+
 def test_a_commit_of_the_ablation_folder_keeps_the_records_and_no_checkpoints_or_episodes(smoke, tmp_path):
     repo = tmp_path / "repo"
     shutil.copytree(smoke, repo, symlinks=True)

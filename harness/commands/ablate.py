@@ -5,7 +5,8 @@ tabled as mean ± sd across the seeds (docs/ablation.md).
 
 Each (variant, seed) runs in OUT/cells/<variant>/seed<N>/ through the stages of `flyhil reproduce`; a rerun
 skips the cells that are done and resumes the rest. OUT/table.md and OUT/table.csv hold the table, with the
-protocol and the compute. Needs Ray: pip install -e '.[ray]'.
+protocol and the compute, rewritten when a run ends, interrupted or not (`--table-only`: at once, running
+nothing). Needs Ray: pip install -e '.[ray]'.
 """
 
 from __future__ import annotations
@@ -21,15 +22,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("ablation", type=Path, help="the ablation file (ablations/*.toml)")
     add_ray_options(p, "ablation", "runs/ablations/<file's name>; a committed one resumes where it stopped")
+    p.add_argument("--table-only", action="store_true",
+                   help="run nothing: write the table of the cells finished so far")  # fmt: skip
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    check_ray(args, "ablate")
+    if not args.table_only:
+        check_ray(args, "ablate")
     from harness.ablate import run as run_ablation
 
     out = (args.out or Path("runs") / "ablations" / args.ablation.stem).resolve()
-    table = run_ablation(args.ablation, out, args.address, args.cpus)
+    table = run_ablation(args.ablation, out, args.address, args.cpus, table_only=args.table_only)
     print(f"table              {table}")
     print(f"csv                {out / 'table.csv'}")
     return 0
