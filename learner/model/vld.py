@@ -198,10 +198,10 @@ class Filter(nn.Module):
         """The z transition's parameters arranged for batched steps; computed once per pass (see Transition)."""
         nz, m = self.cfg.z_dim, self.cfg.bases
         # A is (m, i, j) with z_t[i] = sum_m alpha_m sum_j A[m, i, j] z[j]: as (j, m * i), z @ A_flat is every
-        # base's A^(m) z at once, in one matrix product; the same for B and u.
-        a_flat = self.A.permute(2, 0, 1).reshape(nz, m * nz)
-        b_flat = self.B.permute(2, 0, 1).reshape(self.act_dim, m * nz)
-        return Transition(a_flat, b_flat, F.softplus(self.C), self.alpha.weight, self.alpha.bias, self.cfg.residual)
+        # base's A^(m) z at once, in one matrix product; B the same for u, stacked under A for (z, u).
+        ab_flat = torch.cat([self.A.permute(2, 0, 1).reshape(nz, m * nz),
+                             self.B.permute(2, 0, 1).reshape(self.act_dim, m * nz)])  # fmt: skip
+        return Transition(ab_flat, F.softplus(self.C), self.alpha.weight, self.alpha.bias, self.cfg.residual)
 
     def prior_step(
         self,
@@ -217,7 +217,7 @@ class Filter(nn.Module):
         s_mean, s_var = self.s_prior(z, s, u)
         s_next = s_mean if mean_only else sample(s_mean, s_var, generator)
         trans = self.transition() if trans is None else trans
-        z_mean, z_var = trans.step(z, s_next, trans.mix_u(u))
+        z_mean, z_var = trans.step(z, s_next, u)
         return (z_mean if mean_only else sample(z_mean, z_var, generator)), s_next
 
     def filter_step(
@@ -270,7 +270,7 @@ class Filter(nn.Module):
         first_u = F.linear(u_steps, lin[0].weight[:, ns + nz :], lin[0].bias)
         trans = self.transition()
         steps = (first_u, u_steps, prec[..., :nz], weighted[..., :nz], prec[..., nz:], weighted[..., nz:])
-        weights = (first_sz, trans.alpha_w, trans.alpha_b, torch.cat([trans.a_flat, trans.b_flat]), trans.c,
+        weights = (first_sz, trans.alpha_w, trans.alpha_b, trans.ab_flat, trans.c,
                    *(p for layer in lin[1:] for p in (layer.weight, layer.bias)))  # fmt: skip
         shape = scan.Shape(cfg.bases, cfg.residual, self.s_trans.var_shift, mean_only)
         if torch.is_grad_enabled():
@@ -285,23 +285,19 @@ class Filter(nn.Module):
 
 class Transition:
     """The z transition p(z_t | z_{t-1}, s_t, u_{t-1}) arranged for batched steps (`Filter.transition`): the
-    same mean (z +) A_t z + B_t u and variance C_t as `Filter.z_trans`, with every base's A^(i) z in one
-    matrix product and the mixing by alpha_t in one batched one, and B^(i) u (`mix_u`) computed apart, for all
-    steps at once where the controls are known."""
+    same mean (z +) A_t z + B_t u and variance C_t as `Filter.z_trans`, with every base's A^(i) z + B^(i) u in
+    one matrix product, of (z, u) with A and B stacked (`ab_flat`), and the mixing by alpha_t in one batched
+    one. learner.model.scan steps the same way over a window."""
 
-    def __init__(self, a_flat: Tensor, b_flat: Tensor, c: Tensor, alpha_w: Tensor, alpha_b: Tensor, residual: bool):
-        self.a_flat, self.b_flat, self.c, self.alpha_w, self.alpha_b = a_flat, b_flat, c, alpha_w, alpha_b
+    def __init__(self, ab_flat: Tensor, c: Tensor, alpha_w: Tensor, alpha_b: Tensor, residual: bool):
+        self.ab_flat, self.c, self.alpha_w, self.alpha_b = ab_flat, c, alpha_w, alpha_b
         self.residual = residual
         self.m, self.nz = c.shape
 
-    def mix_u(self, u: Tensor) -> Tensor:
-        """(..., U) -> (..., m * z): every base's B^(i) u."""
-        return u @ self.b_flat
-
-    def step(self, z: Tensor, s_next: Tensor, mixed_u: Tensor) -> tuple[Tensor, Tensor]:
-        """(mean, var) of z_t from z_{t-1} (B, Z), s_t (B, S) and `mix_u(u_{t-1})` (B, m * Z)."""
+    def step(self, z: Tensor, s_next: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """(mean, var) of z_t from z_{t-1} (B, Z), s_t (B, S) and u_{t-1} (B, U)."""
         alpha = torch.sigmoid(F.linear(s_next, self.alpha_w, self.alpha_b))
-        per_base = torch.addmm(mixed_u, z, self.a_flat).view(-1, self.m, self.nz)
+        per_base = (torch.cat([z, u], -1) @ self.ab_flat).view(-1, self.m, self.nz)
         delta = torch.bmm(alpha.unsqueeze(1), per_base).squeeze(1)
         var = (alpha @ self.c + VAR_FLOOR).clamp(max=VAR_CEIL)
         return (z + delta if self.residual else delta), var
