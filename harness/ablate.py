@@ -600,7 +600,8 @@ def verdicts(ab: Ablation, found: list[Cell]) -> list[dict]:
                 [per_seed[v.against, s][key] for s in seeds], [per_seed[v.name, s][key] for s in seeds]
             )
             row[f"{key}_benefit"], row[f"{key}_spread"] = sign * better * d + 0.0, spread  # + 0.0: no "-0"
-            row[f"{key}_reading"] = reading(sign * better * d, spread)
+            # One seed has no spread to read a difference against.
+            row[f"{key}_reading"] = reading(sign * better * d, spread) if len(seeds) > 1 else "one seed: no reading"
         rows.append(row)
     return rows
 
@@ -637,6 +638,11 @@ def table_rows(ab: Ablation, found: list[Cell], collections: dict[int, Row]) -> 
         row["compute_minutes"] = round(sum(walls) / 60, 1)
         out.append(row)
     return out
+
+
+def md_cell(text: str) -> str:
+    """Text for a Markdown table cell: a departure's name may hold a '|', as p(r | z, u) does."""
+    return text.replace("|", "\\|")
 
 
 def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collections: dict[int, Row],
@@ -689,7 +695,7 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
     for r in rows:
         figures = " | ".join(f"{r[f'{g}_success']} | {r[f'{g}_time']} | {r[f'{g}_error']} | {r[f'{g}_walls']}"
                              for g in groups)  # fmt: skip
-        lines.append(f"| {r['label']} | {r['seeds']} | {r['iterations']} | {figures} | {r['cell_minutes']} |")
+        lines.append(f"| {md_cell(r['label'])} | {r['seeds']} | {r['iterations']} | {figures} | {r['cell_minutes']} |")
     grouped = {r["label"]: r["why"] for r in rows if r["why"]}
     if grouped:
         lines += ["", "Departures that cannot work apart, run together:", ""]
@@ -709,7 +715,7 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
         for r in read:
             cells_ = [f"{r[f'{k}_benefit']:+.{d}f} ± {r[f'{k}_spread']:.{d}f}" if math.isfinite(r[f"{k}_benefit"])
                       else "–" for k, d in (("success", 0), ("error", 2))]  # fmt: skip
-            lines.append(f"| {r['variant']} | {r['against']} preset | {r['seeds']} | {cells_[0]} | "
+            lines.append(f"| {md_cell(r['variant'])} | {r['against']} preset | {r['seeds']} | {cells_[0]} | "
                          f"{r['success_reading']} | {cells_[1]} | {r['error_reading']} |")  # fmt: skip
     table = out / "table.md"
     atomic_write(table, lambda fh: fh.write(("\n".join(lines) + "\n").encode()))

@@ -9,6 +9,7 @@ import csv
 import json
 import math
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -174,6 +175,20 @@ def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smok
     assert "| default − Discount 0.9 | 1/2 |" in md and "| default preset | 2/2 |" in md
     assert json.loads((copy / "ablation.json").read_text())["runs"] == runs  # no run recorded
     assert not (copy / "cells" / "default-agent.gamma" / "seed1").exists()  # and none started
+
+
+@pytest.mark.parametrize("table", sorted(ROOT.glob("docs/experiments/ablation/*/table.md")) or [None])
+def test_every_row_of_a_committed_table_has_its_headers_columns(table):
+    """A departure's name may hold a '|' (p(r | z, u)): escaped, it stays in its cell."""
+    if table is None:
+        pytest.skip("no ablation table is committed")
+    lines = table.read_text().splitlines()
+    widths = {}
+    for i, line in enumerate(lines):
+        if line.startswith("|"):
+            head = next(j for j in range(i, -1, -1) if not lines[j - 1].startswith("|"))  # the table's first line
+            widths.setdefault(head, len(re.split(r"(?<!\\)\|", lines[head])))
+            assert len(re.split(r"(?<!\\)\|", line)) == widths[head], f"{table.name}:{i + 1}: {line}"
 
 
 def test_a_commit_of_the_ablation_folder_keeps_the_records_and_no_checkpoints_or_episodes(smoke, tmp_path):
