@@ -143,8 +143,10 @@ def matmul_rates(repeats: int = 5, top: int = 25) -> None:
     rows = [(e.self_cpu_time_total / 1e3 / repeats, e.count // repeats, e.key, e.input_shapes,
              flop[e.key](*e.input_shapes[:3]) * e.count / repeats) for e in events if e.key in flop]  # fmt: skip
     mm_ms, gflop = sum(r[0] for r in rows), sum(r[4] for r in rows) / 1e9
-    print(f"# model update: {total_ms:.1f} ms of operators, of it {mm_ms:.1f} ms matrix products of {gflop:.2f} "
-          f"GFLOP ({gflop / mm_ms * 1e3:.0f} GFLOP/s; {gflop / total_ms * 1e3:.0f} over the whole update)")
+    print(
+        f"# model update: {total_ms:.1f} ms of operators, of it {mm_ms:.1f} ms matrix products of {gflop:.2f} "
+        f"GFLOP ({gflop / mm_ms * 1e3:.0f} GFLOP/s; {gflop / total_ms * 1e3:.0f} over the whole update)"
+    )
     print("  ms/update  calls  GFLOP/s  operator  shapes")
     for ms, calls, key, shapes, f in sorted(rows, key=lambda r: -r[0])[:top]:
         print(f"  {ms:9.2f} {calls:6d} {f / ms / 1e6:8.0f}  {key}  {shapes[:3]}")
