@@ -95,6 +95,11 @@ class StepRecord:
     armed: bool
 
 
+# A safe mode's sub-actions: "hover" levels the drone at mid throttle, "land" also cuts the throttle command.
+SAFE_ACTIONS = {"hover": np.zeros((SUB_ACTIONS, 4)), "land": np.zeros((SUB_ACTIONS, 4))}
+SAFE_ACTIONS["land"][:, 3] = -1.0
+
+
 class FlightError(RuntimeError):
     """The onboard loop could not go on (a dead link, a refusal to arm); the message names the device."""
 
@@ -297,9 +302,7 @@ class OnboardLoop:
                 else:
                     safe_mode = ""
                 if safe_mode:
-                    chosen = zeros.copy()
-                    if safe_mode == "land":
-                        chosen[:, 3] = -1.0
+                    chosen = SAFE_ACTIONS[safe_mode].copy()
                 else:
                     committed = np.stack([previous, flying])
                     chosen = np.asarray(self.controller.act(obs, committed, goal, self.streams.measured()), np.float64)
@@ -309,8 +312,7 @@ class OnboardLoop:
                     if not np.all(np.isfinite(chosen)):
                         # A filter that diverged stays diverged: land for the rest of the flight, and say so.
                         self.controller_fault = f"the controller returned NaN or inf actions at {t:.3f} s"
-                        safe_mode, chosen = "land", zeros.copy()
-                        chosen[:, 3] = -1.0
+                        safe_mode, chosen = "land", SAFE_ACTIONS["land"].copy()
                     chosen = np.clip(chosen, -1.0, 1.0)
                 position, velocity, yaw = self._truth()
                 rec = StepRecord(t, obs, flying.copy(), np.asarray(goal, dtype=np.float64), position, velocity, yaw,
