@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from harness.fc.transport import LinkPipe
 from harness.mocap.stream import MocapConfig, MocapStream
 from harness.sim import Pose, Sim, Start
+from harness.world import World, WorldConfig
 from learner.onboard.control import CommandShaper, ControlLimits
 from learner.onboard.frames import cage_to_ned, quat_mul
 from learner.onboard.preprocess import quat_to_rotation, yaw_of, yaw_of_one
@@ -61,8 +62,10 @@ def test_pipe_delivers_each_byte_one_byte_time_after_the_last(steps: list[tuple[
         assert got == want
 
 
-def test_mocap_noise_is_the_per_body_draws() -> None:
-    cfg = MocapConfig(seed=3, dropout_prob=0.2)
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_mocap_noise_is_the_per_body_draws(seed: int) -> None:
+    cfg = MocapConfig(seed=seed, dropout_prob=0.2)
     sent: list[bytes] = []
     stream = MocapStream(sent.append, cfg)
     rng = np.random.default_rng(cfg.seed)
@@ -259,3 +262,28 @@ def test_stream_window_is_the_scan_of_every_sample(gaps: list[float], t_end: flo
         inside = inside[-spec.per_step :]
         want = np.stack(inside + [inside[-1]] * (spec.per_step - len(inside)))
         assert np.array_equal(got, want)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.lists(st.floats(0.0, 0.05), min_size=1, max_size=12), st.integers(0, 3))
+def test_the_worlds_run_until_is_its_steps_one_by_one(waits: list[float], seed: int) -> None:
+    """Without a ring or hooks run_until takes a shorter path; it must send the same datagrams at the same
+    steps and leave the same physics as stepping one 2 kHz step at a time, however the waits fall."""
+
+    def world(sent: list[tuple[float, bytes]]) -> World:
+        w = World(WorldConfig(tof_enabled=False), Start(position_m=(0.3, -0.3, None)), seed=seed)
+        w.mocap._send = lambda data: sent.append((w.time_s, data))
+        return w
+
+    fast_sent, slow_sent = [], []
+    fast, slow = world(fast_sent), world(slow_sent)
+    t = 0.0
+    for wait in waits:
+        t += wait
+        fast.run_until(t)
+        while slow.time_s < fast.time_s - 1e-9:
+            slow.step()
+    assert fast.time_s == slow.time_s and fast._k == slow._k
+    assert fast.sim.state() == slow.sim.state()
+    assert fast_sent == slow_sent and len(fast_sent) == fast.mocap.frames_sent
+    fast.close(), slow.close()
