@@ -496,18 +496,20 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
     failed = {}
     with tqdm(total=len(todo) + done, initial=done, desc="ablation cells", unit="cell") as bar:
         while pending:
-            (ref,), _ = ray.wait(list(pending), num_returns=1)
-            cell = pending.pop(ref)
-            where = f"{cell.variant.name} seed {cell.seed}"
-            try:
-                body = ray.get(ref)
-            except ray.exceptions.RayError as e:
-                cause = getattr(e, "cause", None) or e
-                failed[where] = f"{type(cause).__name__}: {str(cause).strip().splitlines()[-1]}"
-                tqdm.write(f"{where}: failed ({failed[where]})")
-                continue
-            tqdm.write(f"{where}: done ({body['wall_s'] / 60:.1f} min)")
-            bar.update(1)
+            # A timeout, so that a Ctrl-C is taken between waits and not only when a cell ends (hours).
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
+            for ref in ready:
+                cell = pending.pop(ref)
+                where = f"{cell.variant.name} seed {cell.seed}"
+                try:
+                    body = ray.get(ref)
+                except ray.exceptions.RayError as e:
+                    cause = getattr(e, "cause", None) or e
+                    failed[where] = f"{type(cause).__name__}: {str(cause).strip().splitlines()[-1]}"
+                    tqdm.write(f"{where}: failed ({failed[where]})")
+                    continue
+                tqdm.write(f"{where}: done ({body['wall_s'] / 60:.1f} min)")
+                bar.update(1)
     return failed
 
 

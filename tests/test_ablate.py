@@ -11,9 +11,11 @@ import math
 import os
 import re
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -217,6 +219,23 @@ def test_a_rerun_skips_the_done_cells_and_flies_a_cell_without_its_record_again_
     assert flights(cell / "flights_smoke-pair.csv") == flown
     strip = [line.rsplit(",", 3)[0] for line in table.splitlines()]  # the compute columns may differ
     assert [line.rsplit(",", 3)[0] for line in (smoke / "table.csv").read_text().splitlines()] == strip
+
+
+@pytest.mark.slow  # about a minute: the smoke ablation started and stopped in its first training
+def test_a_ctrl_c_stops_the_ablation_within_seconds_and_records_its_compute(tmp_path):
+    out = tmp_path / "stopped"
+    command = [sys.executable, "-m", "harness.cli", "ablate", str(SMOKE), "--cpus", "2", "--out", str(out)]
+    run = subprocess.Popen(command, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 300
+    while not list(out.glob("cells/*/seed*/logs/train_r0.log")) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert run.poll() is None, "the smoke ablation ended before its first training started"
+    run.send_signal(signal.SIGINT)
+    stopped = time.monotonic()
+    run.communicate(timeout=60)
+    assert time.monotonic() - stopped < 30 and run.returncode != 0
+    assert not list(out.glob("cells/*/seed*/cell.json"))  # stopped in its first training: no cell finished
+    assert len(json.loads((out / "ablation.json").read_text())["runs"]) == 1 and (out / "table.md").exists()
 
 
 def differing(config: str) -> set[str]:
