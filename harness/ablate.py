@@ -420,10 +420,11 @@ def _check_record(cell: Cell, where: Path) -> None:
                          f"{cell.row.out} to run it again")  # fmt: skip
 
 
-def fly_cell(cell: Cell, *after: dict) -> dict:
+def fly_cell(cell: Cell, *after: dict, submitted: float | None = None) -> dict:
     """The cell's controller (the round the pipeline chose, round 0 under round0) flown by its policy alone on
-    every evaluation file, each into flights_<stem>.csv; then cell.json, which marks the cell done. A Ray task
-    (`after`: the results of the stages it reads, only to be waited for); its output goes to logs/fly.log."""
+    every evaluation file, each into flights_<stem>.csv; then cell.json, which marks the cell done, with when
+    the cell was handed to Ray (`submitted`, Unix time) and when it finished. A Ray task (`after`: the results
+    of the stages it reads, only to be waited for); its output goes to logs/fly.log."""
     from harness.evaluate import plan, run_all
     from harness.report import write_csv
     from harness.scenarios import load_scenario
@@ -446,7 +447,8 @@ def fly_cell(cell: Cell, *after: dict) -> dict:
     body = _identity(cell) | {"variant": cell.variant.name, "label": cell.variant.label, "seed": cell.seed,
                               "departure": cell.variant.departure, "round": chosen, "code_version": code_version(),
                               "stages_s": stages_s, "fly_s": round(fly_s, 1),
-                              "wall_s": round(sum(stages_s.values()) + fly_s, 1)}  # fmt: skip
+                              "wall_s": round(sum(stages_s.values()) + fly_s, 1), "submitted_at": submitted,
+                              "finished_at": time.time()}  # fmt: skip
     atomic_write(cell.record, lambda fh: fh.write(json.dumps(body, indent=1).encode()))
     return body
 
@@ -469,7 +471,9 @@ def _options(stage: Stage | Step, name: str) -> dict:
 
 def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None, cores: int, done: int) -> dict:
     """The cells on Ray: each stage a task that takes the results of those it reads as arguments, so Ray starts
-    it once they are done; each cell's flights after its last stage. Returns the failures, by cell."""
+    it once they are done; each cell's flights after its last stage. As many cells at a time as the cluster has
+    CPUs, in the file's order: a cell's flights then go before later cells' trainings, so that a stopped run
+    leaves finished cells rather than many trained ones not yet flown. Returns the failures, by cell."""
     connect(address or os.environ.get("RAY_ADDRESS"), cores)
     import ray
 
@@ -481,8 +485,9 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
             shared[seed] = stage_task.options(**_options(collect, f"data/seed{seed}/collect_pid")).remote(
                 row, "collect_pid"
             )
-    pending = {}
-    for cell in todo:
+    pending: dict[Any, Cell] = {}
+
+    def submit(cell: Cell) -> None:
         refs: dict[str, Any] = {}
         if cell.protocol == "round0":
             _link_data(cell, collections[cell.seed])
@@ -492,10 +497,15 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
             waits = [refs[d] for d in stage.after]
             refs[stage.name] = stage_task.options(**_options(stage, name)).remote(cell.row, stage.name, *waits)
         fly = fly_task.options(num_cpus=1, name=f"{cell.variant.name}/seed{cell.seed}/fly")
-        pending[fly.remote(cell, refs[cell.steps[-1].name])] = cell
+        pending[fly.remote(cell, refs[cell.steps[-1].name], submitted=time.time())] = cell
+
+    waiting = list(todo)
+    slots = max(1, int(ray.cluster_resources().get("CPU", cores)))
     failed = {}
     with tqdm(total=len(todo) + done, initial=done, desc="ablation cells", unit="cell") as bar:
-        while pending:
+        while waiting or pending:
+            while waiting and len(pending) < slots:
+                submit(waiting.pop(0))
             # A timeout, so that a Ctrl-C is taken between waits and not only when a cell ends (hours).
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
             for ref in ready:

@@ -118,6 +118,11 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
         assert (r["train_config"]["iterations"], r["train_config"]["agent_iterations"]) == (15, 5)
         assert r["train_config"]["seed"] == int(c[-1]) and r["round"] == 0 and r["code_version"] != "unknown"
         assert list(r["stages_s"]) == ["train_r0"] and r["wall_s"] >= r["fly_s"] > 0
+    # Two cells at a time on 2 CPUs, in the file's order: each later cell handed to Ray when an earlier one ended.
+    spans = [(records[c]["submitted_at"], records[c]["finished_at"]) for c in cells]
+    assert max(sum(a <= t < b for a, b in spans) for t, _ in spans) <= 2
+    first = [records[f"cells/default/seed{s}"]["finished_at"] for s in (0, 1)]
+    assert all(records[f"cells/default-agent.gamma/seed{s}"]["submitted_at"] >= min(first) for s in (0, 1))
     # round0: both variants of a seed read the same episodes, and the two seeds collected different ones.
     for seed in (0, 1):
         shared = {(smoke / "cells" / v / f"seed{seed}" / "data").resolve() for v in ("default", "default-agent.gamma")}
