@@ -111,27 +111,8 @@ class World:
     def run_until(self, t_s: float) -> None:
         dt = self.sim.config.dt_s
         n = math.ceil((t_s - self.time_s) / dt - 1e-9)
-        if self.ring is None and not self.before_step:
-            self._run_board_and_mocap(n)
-            return
         for k in range(max(0, n)):
             self._step(n - 1 - k)
-
-    def _run_board_and_mocap(self, n: int) -> None:
-        """_step n times where there is no ring and no hook (the Mocap configurations): the same steps and
-        sensor updates, with the mocap's next due time held between its updates rather than asked each 1 ms."""
-        step, sim_time, mocap = self.board.step, self.sim.fdm.get_sim_time, self.mocap
-        due_s = mocap.next_due_s()
-        k = self._k
-        try:
-            for _ in range(n):
-                step()
-                k += 1
-                if k % SENSOR_EVERY == 0 and sim_time() >= due_s:
-                    mocap.update(self.sim.pose())
-                    due_s = mocap.next_due_s()
-        finally:
-            self._k = k
 
     def run_realtime(self, seconds: float, batch_s: float = 0.009) -> float:
         """Step in wall-clock time for `seconds`, catching up in batches if the host lags. Returns the worst lag."""

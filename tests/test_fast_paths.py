@@ -267,8 +267,9 @@ def test_stream_window_is_the_scan_of_every_sample(gaps: list[float], t_end: flo
 @settings(max_examples=10, deadline=None)
 @given(st.lists(st.floats(0.0, 0.05), min_size=1, max_size=12), st.integers(0, 3))
 def test_the_worlds_run_until_is_its_steps_one_by_one(waits: list[float], seed: int) -> None:
-    """Without a ring or hooks run_until takes a shorter path; it must send the same datagrams at the same
-    steps and leave the same physics as stepping one 2 kHz step at a time, however the waits fall."""
+    """run_until steps on at once and hands the mocap a pose only when a frame is due; it must send the same
+    datagrams at the same steps and leave the same physics as stepping one 2 kHz step at a time, however the
+    waits fall."""
 
     def world(sent: list[tuple[float, bytes]]) -> World:
         w = World(WorldConfig(tof_enabled=False), Start(position_m=(0.3, -0.3, None)), seed=seed)

@@ -72,9 +72,7 @@ class _PipeFcSide(SerialPort):
         self._pipe = pipe
 
     def poll(self) -> bytes:
-        queue = self._pipe._to_fc
-        # The FC polls at 1 kHz and most polls find nothing in flight: the clock is not asked then.
-        return queue.receive(self._pipe._clock()) if queue._arrivals else b""
+        return self._pipe._to_fc.receive(self._pipe._clock())
 
     def write(self, data: bytes) -> None:
         self._pipe._to_client.send(data, self._pipe._clock())

@@ -78,11 +78,12 @@ class MocapConfig:
                 raise ValueError(f"mocap {name}={value!r} must be an integer 1..255")
 
 
-def _rotvec_quat(x: float, y: float, z: float) -> Quaternion:
-    angle = math.sqrt(x * x + y * y + z * z)
+def _rotvec_quat(v: np.ndarray) -> Quaternion:
+    angle = math.sqrt(v.dot(v))  # np.linalg.norm's own sum, without its checks (it runs 240 times a second)
     if angle < 1e-15:
         return (1.0, 0.0, 0.0, 0.0)
     s = math.sin(angle / 2) / angle
+    x, y, z = v.tolist()
     return (math.cos(angle / 2), x * s, y * s, z * s)
 
 
@@ -141,12 +142,7 @@ class MocapStream:
 
     def due(self, t_s: float) -> bool:
         """Whether update() at time t_s would capture or send a frame."""
-        return self.next_due_s() <= t_s
-
-    def next_due_s(self) -> float:
-        """The first time at which update() will capture or send a frame."""
-        capture_s = self._next_frame / self.config.rate_hz
-        return min(capture_s, self._queue[0][0]) if self._queue else capture_s
+        return self._next_frame / self.config.rate_hz <= t_s or (bool(self._queue) and self._queue[0][0] <= t_s)
 
     def update(self, state: SimState | Pose) -> list[MocapFrame]:
         """Capture every frame due by state.t_s from this state, send every frame whose latency has passed.
@@ -190,16 +186,15 @@ class MocapStream:
 
     def _capture(self, position_m: Vector, quaternion: Quaternion) -> tuple[Vector, Quaternion] | None:
         cfg = self.config
-        # Draw every number whether or not the body drops out, so a dropout never shifts later noise. One
-        # draw of six is the stream of normal(0, sigma, 3) twice, and 0 + sigma z its numbers to the bit.
-        zx, zy, zz, *rotvec = self._rng.standard_normal(6).tolist()
+        # Draw every number whether or not the body drops out, so a dropout never shifts later noise.
+        dp = self._rng.normal(0.0, cfg.position_noise_m, 3)
+        rotvec = self._rng.normal(0.0, cfg.angle_noise_rad, 3)
         dropped = self._rng.random() < cfg.dropout_prob
         if dropped:
             return None
-        a = cfg.angle_noise_rad
-        noisy_q = quat_mul(_rotvec_quat(0.0 + a * rotvec[0], 0.0 + a * rotvec[1], 0.0 + a * rotvec[2]), quaternion)
-        (x, y, z), p = position_m, cfg.position_noise_m
-        return cage_to_ned((x + (0.0 + p * zx), y + (0.0 + p * zy), z + (0.0 + p * zz)), noisy_q)
+        noisy_q = quat_mul(_rotvec_quat(rotvec), quaternion)  # a small rotation in the cage frame
+        (x, y, z), (dx, dy, dz) = position_m, dp.tolist()
+        return cage_to_ned((x + dx, y + dy, z + dz), noisy_q)
 
     def encode(self, frame: MocapFrame) -> bytes:
         """The MAVLink 2 packets of one frame, drone first."""
