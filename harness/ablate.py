@@ -697,6 +697,11 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
             version = json.loads(c.record.read_text())["code_version"]
             commits[version] = commits.get(version, 0) + 1
     lines += ["Cells run at " + ", ".join(f"`{k}` ({n})" for k, n in commits.items()) + ".", ""] if commits else []
+    if left := [c for c in found if not c.record.exists()]:
+        walls = [json.loads(c.record.read_text())["wall_s"] / 60 for c in found if c.record.exists()]
+        mean = sum(walls) / len(walls) if walls else math.nan
+        at = f": at the mean cell time so far, {mean:.0f} min, about {len(left) * mean / 60:.1f} h of cell time"
+        lines += [f"Still to run: {len(left)} of {len(found)} cells{at if walls else ''}.", ""]
     groups = list(ab.evaluations)
     head = (
         "| Variant | Seeds | Iterations | "

@@ -129,6 +129,7 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
         assert shared == {(smoke / "data" / f"seed{seed}" / "data").resolve()}
     a, b = (load_folder(smoke / "data" / s / "data") for s in ("seed0", "seed1"))
     assert not np.array_equal(a[0].position, b[0].position)
+    assert "Still to run" not in (smoke / "table.md").read_text()  # every cell done
     with (smoke / "table.csv").open(newline="") as fh:
         table = list(csv.DictReader(fh))
     assert [t["variant"] for t in table] == ["default", "default-agent.gamma"]
@@ -180,6 +181,9 @@ def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smok
     assert run.returncode == 0, run.stderr[-2000:]
     md = (copy / "table.md").read_text()
     assert "| default − Discount 0.9 | 1/2 |" in md and "| default preset | 2/2 |" in md
+    walls = [json.loads(p.read_text())["wall_s"] / 60 for p in copy.glob("cells/*/seed*/cell.json")]
+    mean = sum(walls) / len(walls)
+    assert f"Still to run: 1 of 4 cells: at the mean cell time so far, {mean:.0f} min, about {mean / 60:.1f} h" in md
     assert json.loads((copy / "ablation.json").read_text())["runs"] == runs  # no run recorded
     assert not (copy / "cells" / "default-agent.gamma" / "seed1").exists()  # and none started
 
