@@ -446,11 +446,25 @@ def fly_cell(cell: Cell, *after: dict, submitted: float | None = None) -> dict:
     stages_s = Stages(row.out / "stages.json").done
     body = _identity(cell) | {"variant": cell.variant.name, "label": cell.variant.label, "seed": cell.seed,
                               "departure": cell.variant.departure, "round": chosen, "code_version": code_version(),
+                              "train_code_versions": training_versions(row.out),
                               "stages_s": stages_s, "fly_s": round(fly_s, 1),
                               "wall_s": round(sum(stages_s.values()) + fly_s, 1), "submitted_at": submitted,
                               "finished_at": time.time()}  # fmt: skip
     atomic_write(cell.record, lambda fh: fh.write(json.dumps(body, indent=1).encode()))
     return body
+
+
+def training_versions(out: Path) -> list[str]:
+    """The code versions that trained a cell's rounds, in order, from their logs (each run's first line and every
+    resumption); 'unknown' for a log written before the logs named their code."""
+    versions: list[str] = []
+    for log in sorted(out.glob("train_r*/train_log.jsonl"), key=lambda p: int(p.parent.name[len("train_r") :])):
+        lines = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+        found = [x.get("code_version", "unknown") for x in lines[:1]] + [
+            x["resumed_at"] for x in lines if "resumed_at" in x
+        ]
+        versions += [v for v in found if v not in versions]
+    return versions
 
 
 def _link_data(cell: Cell, shared: Row) -> None:
@@ -691,12 +705,17 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
              f"Compute: {total:.0f} minutes in all so far, the wall times of the cells' stages and flights and of "
              "the shared collections summed (each stage's tasks on the cores it was given; every run's own wall "
              "time in `ablation.json`). Cell: one cell's wall time, mean ± sd across its seeds.", ""]  # fmt: skip
-    commits: dict[str, int] = {}
+    flown: dict[str, int] = {}
+    trained: dict[str, int] = {}
     for c in found:
         if c.record.exists():
-            version = json.loads(c.record.read_text())["code_version"]
-            commits[version] = commits.get(version, 0) + 1
-    lines += ["Cells run at " + ", ".join(f"`{k}` ({n})" for k, n in commits.items()) + ".", ""] if commits else []
+            record = json.loads(c.record.read_text())
+            flown[record["code_version"]] = flown.get(record["code_version"], 0) + 1
+            for v in record.get("train_code_versions", ["unknown"]):
+                trained[v] = trained.get(v, 0) + 1
+    if flown:
+        counts = [", ".join(f"`{k}` ({n})" for k, n in d.items()) for d in (flown, trained)]
+        lines += [f"Cells flown at {counts[0]}; trained at {counts[1]} (a resumed training counts at each).", ""]
     if left := [c for c in found if not c.record.exists()]:
         walls = [json.loads(c.record.read_text())["wall_s"] / 60 for c in found if c.record.exists()]
         mean = sum(walls) / len(walls) if walls else math.nan

@@ -117,6 +117,7 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
         assert r["train_config"]["agent"]["gamma"] == (0.95 if "gamma" in c else 0.9)
         assert (r["train_config"]["iterations"], r["train_config"]["agent_iterations"]) == (15, 5)
         assert r["train_config"]["seed"] == int(c[-1]) and r["round"] == 0 and r["code_version"] != "unknown"
+        assert r["train_code_versions"] == [r["code_version"]]  # trained in one go by the code that flew it
         assert list(r["stages_s"]) == ["train_r0"] and r["wall_s"] >= r["fly_s"] > 0
     # Two cells at a time on 2 CPUs, in the file's order: each later cell handed to Ray when an earlier one ended.
     spans = [(records[c]["submitted_at"], records[c]["finished_at"]) for c in cells]

@@ -15,6 +15,7 @@ from learner.model.inputs import DataConfig, goal_yaw
 from learner.model.reward import reward
 from learner.onboard.controller import load_controller
 from learner.onboard.episode import EpisodeError, save_episode
+from learner.onboard.recorder import code_version
 from learner.training.presets import parse_set
 from learner.training.synthetic import flight, flights
 from learner.training.train import TrainingDiverged, load_config, train
@@ -107,11 +108,16 @@ def test_the_controller_phase_fits_the_reward_head_then_trains_the_agent_on_the_
     train(tiny(), data, run, progress=False)
     after = torch.load(run / "checkpoint.pt", weights_only=True)
     assert after["iteration"] == 30 + 20
+    # The log names the code that began the run and the code that resumed it, at the iteration it went on from.
+    log = [json.loads(line) for line in (run / "train_log.jsonl").read_text().splitlines()]
+    marks = [
+        (x["iteration"], x.get("code_version", x.get("resumed_at"))) for x in log if "config" in x or "resumed_at" in x
+    ]
+    assert marks == [(0, code_version()), (30, code_version())]
     for key in before["model"]:  # the filter and decoder stay as the model phase left them
         if not key.startswith("reward."):
             torch.testing.assert_close(before["model"][key], after["model"][key], rtol=0, atol=0, msg=key)
     assert any(not torch.equal(before["model"][k], after["model"][k]) for k in before["model"] if "reward." in k)
-    log = [json.loads(line) for line in (run / "train_log.jsonl").read_text().splitlines()]
     assert {"reward_fit_rmse_near", "reward_fit_rmse_far"} <= set(log[-1])
     for part in ("policy", "value", "target"):
         assert any(not torch.equal(before[part][k], after[part][k]) for k in before[part]), part

@@ -12,7 +12,8 @@ controller update needs no model update beside it, which would about double its 
 presets. Each part has its own Adam optimiser and update rate.
 
 Outputs in the run folder: checkpoint.pt (everything, to resume), controller.pt (the onboard parts only),
-train_log.jsonl (one line of metrics per evaluation) and model_predictions.png beside it. Checkpoints are
+train_log.jsonl (the config and code version, then one line of metrics per evaluation, and the code version
+wherever a run was resumed) and model_predictions.png beside it. Checkpoints are
 written atomically; a non-finite loss term or gradient stops the run naming the term, before any parameter
 is touched, and the last good checkpoint stays as it was.
 """
@@ -38,6 +39,7 @@ from learner.model.inputs import ACT_DIM, CHANNELS, GOAL_DIM, DataConfig, goal_f
 from learner.model.reward import reward
 from learner.model.vld import VLD, VLDConfig, relative_goal_dim
 from learner.onboard.episode import load_folder
+from learner.onboard.recorder import code_version
 from learner.timing import SUB_ACTIONS
 from learner.training.figures import column_index, figure_stream, plot_predictions
 from learner.training.imagination import actor_gradients, agent_losses, polyak
@@ -228,12 +230,14 @@ def train(
         return m | {"value_loss": critic_loss.detach()}
 
     log_path = out_dir / "train_log.jsonl"
-    if start == 0:
-        log_path.write_text(
-            json.dumps({"iteration": 0, "alignment": alignment, "config": dataclasses.asdict(cfg)}) + "\n"
-        )
-    metrics: dict[str, float] = {}
     total = cfg.iterations + cfg.agent_iterations
+    if start == 0:
+        first = {"iteration": 0, "alignment": alignment, "config": dataclasses.asdict(cfg)}
+        log_path.write_text(json.dumps(first | {"code_version": code_version()}) + "\n")
+    elif start < total:  # what code trains on from here, which may not be the code that began the run
+        with log_path.open("a") as fh:
+            fh.write(json.dumps({"iteration": start, "resumed_at": code_version()}) + "\n")
+    metrics: dict[str, float] = {}
     bar = tqdm(range(start, total), desc="train", unit="it", disable=not progress, initial=start, total=total)
     pool: dict[str, torch.Tensor] | None = None
     for it in bar:
