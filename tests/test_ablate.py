@@ -231,8 +231,9 @@ def test_a_rerun_skips_the_done_cells_and_flies_a_cell_without_its_record_again_
     assert [line.rsplit(",", 3)[0] for line in (smoke / "table.csv").read_text().splitlines()] == strip
 
 
-@pytest.mark.slow  # about a minute: the smoke ablation started and stopped in its first training
-def test_a_ctrl_c_stops_the_ablation_within_seconds_and_records_its_compute(tmp_path):
+@pytest.mark.slow  # about a minute each: the smoke ablation started and stopped in its first training
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])  # Ctrl-C, and kill (a background run)
+def test_a_ctrl_c_or_kill_stops_the_ablation_within_seconds_and_records_its_compute(tmp_path, stop):
     out = tmp_path / "stopped"
     command = [sys.executable, "-m", "harness.cli", "ablate", str(SMOKE), "--cpus", "2", "--out", str(out)]
     run = subprocess.Popen(command, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -240,7 +241,7 @@ def test_a_ctrl_c_stops_the_ablation_within_seconds_and_records_its_compute(tmp_
     while not list(out.glob("cells/*/seed*/logs/train_r0.log")) and time.monotonic() < deadline:
         time.sleep(0.5)
     assert run.poll() is None, "the smoke ablation ended before its first training started"
-    run.send_signal(signal.SIGINT)
+    run.send_signal(stop)
     stopped = time.monotonic()
     run.communicate(timeout=60)
     assert time.monotonic() - stopped < 30 and run.returncode != 0
