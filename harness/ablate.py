@@ -719,7 +719,11 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
     if left := [c for c in found if not c.record.exists()]:
         walls = [json.loads(c.record.read_text())["wall_s"] / 60 for c in found if c.record.exists()]
         mean = sum(walls) / len(walls) if walls else math.nan
-        at = f": at the mean cell time so far, {mean:.0f} min, about {len(left) * mean / 60:.1f} h of cell time"
+        record = out / "ablation.json"
+        cores = json.loads(record.read_text())["runs"][-1]["cores"] if record.exists() else 1
+        hours = len(left) * mean / 60
+        at = (f": at the mean cell time so far, {mean:.0f} min, about {hours:.1f} h of cell time, "
+              f"{hours / cores:.1f} h with {cores} side by side as in the last run")  # fmt: skip
         lines += [f"Still to run: {len(left)} of {len(found)} cells{at if walls else ''}.", ""]
     groups = list(ab.evaluations)
     head = (

@@ -184,7 +184,10 @@ def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smok
     assert "| default − Discount 0.9 | 1/2 |" in md and "| default preset | 2/2 |" in md
     walls = [json.loads(p.read_text())["wall_s"] / 60 for p in copy.glob("cells/*/seed*/cell.json")]
     mean = sum(walls) / len(walls)
-    assert f"Still to run: 1 of 4 cells: at the mean cell time so far, {mean:.0f} min, about {mean / 60:.1f} h" in md
+    assert (
+        f"Still to run: 1 of 4 cells: at the mean cell time so far, {mean:.0f} min, about {mean / 60:.1f} h of "
+        f"cell time, {mean / 120:.1f} h with 2 side by side" in md
+    )
     assert json.loads((copy / "ablation.json").read_text())["runs"] == runs  # no run recorded
     assert not (copy / "cells" / "default-agent.gamma" / "seed1").exists()  # and none started
 
