@@ -707,24 +707,25 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
              "time in `ablation.json`). Cell: one cell's wall time, mean ± sd across its seeds.", ""]  # fmt: skip
     flown: dict[str, int] = {}
     trained: dict[str, int] = {}
+    walls = []
     for c in found:
         if c.record.exists():
             record = json.loads(c.record.read_text())
             flown[record["code_version"]] = flown.get(record["code_version"], 0) + 1
             for v in record.get("train_code_versions", ["unknown"]):
                 trained[v] = trained.get(v, 0) + 1
+            walls.append(record["wall_s"] / 60)
     if flown:
         counts = [", ".join(f"`{k}` ({n})" for k, n in d.items()) for d in (flown, trained)]
         lines += [f"Cells flown at {counts[0]}; trained at {counts[1]} (a resumed training counts at each).", ""]
-    if left := [c for c in found if not c.record.exists()]:
-        walls = [json.loads(c.record.read_text())["wall_s"] / 60 for c in found if c.record.exists()]
-        mean = sum(walls) / len(walls) if walls else math.nan
-        record = out / "ablation.json"
-        cores = json.loads(record.read_text())["runs"][-1]["cores"] if record.exists() else 1
-        hours = len(left) * mean / 60
-        at = (f": at the mean cell time so far, {mean:.0f} min, about {hours:.1f} h of cell time, "
-              f"{hours / cores:.1f} h with {cores} side by side as in the last run")  # fmt: skip
-        lines += [f"Still to run: {len(left)} of {len(found)} cells{at if walls else ''}.", ""]
+    if left := len(found) - len(walls):
+        at = ""
+        if walls:
+            mean, runs = sum(walls) / len(walls), out / "ablation.json"
+            cores = json.loads(runs.read_text())["runs"][-1]["cores"] if runs.exists() else 1
+            at = (f": at the mean cell time so far, {mean:.0f} min, about {left * mean / 60:.1f} h of cell time, "
+                  f"{left * mean / 60 / cores:.1f} h with {cores} side by side as in the last run")  # fmt: skip
+        lines += [f"Still to run: {left} of {len(found)} cells{at}.", ""]
     groups = list(ab.evaluations)
     head = (
         "| Variant | Seeds | Iterations | "

@@ -232,8 +232,13 @@ def train(
     log_path = out_dir / "train_log.jsonl"
     total = cfg.iterations + cfg.agent_iterations
     if start == 0:
-        first = {"iteration": 0, "alignment": alignment, "config": dataclasses.asdict(cfg)}
-        log_path.write_text(json.dumps(first | {"code_version": code_version()}) + "\n")
+        first = {
+            "iteration": 0,
+            "alignment": alignment,
+            "config": dataclasses.asdict(cfg),
+            "code_version": code_version(),
+        }
+        log_path.write_text(json.dumps(first) + "\n")
     elif start < total:  # what code trains on from here, which may not be the code that began the run
         with log_path.open("a") as fh:
             fh.write(json.dumps({"iteration": start, "resumed_at": code_version()}) + "\n")
