@@ -185,6 +185,11 @@ class Cell:
     def record(self) -> Path:
         return self.row.out / "cell.json"
 
+    @property
+    def trained(self) -> bool:
+        """Every stage the protocol runs of it is done: only its flights are left."""
+        return {s.name for s in self.steps} <= set(Stages(self.row.out / "stages.json").done)
+
 
 def _tuple(value: Any) -> Any:
     return tuple(value) if isinstance(value, list) else value
@@ -486,8 +491,9 @@ def _options(stage: Stage | Step, name: str) -> dict:
 def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None, cores: int, done: int) -> dict:
     """The cells on Ray: each stage a task that takes the results of those it reads as arguments, so Ray starts
     it once they are done; each cell's flights after its last stage. As many cells at a time as the cluster has
-    CPUs, in the file's order: a cell's flights then go before later cells' trainings, so that a stopped run
-    leaves finished cells rather than many trained ones not yet flown. Returns the failures, by cell."""
+    CPUs, first those a stopped run left trained and not flown (minutes each), then the rest in the file's
+    order: a cell's flights then go before later cells' trainings, so that a stopped run leaves finished cells
+    rather than many trained ones not yet flown. Returns the failures, by cell."""
     connect(address or os.environ.get("RAY_ADDRESS"), cores)
     import ray
 
@@ -513,7 +519,7 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
         fly = fly_task.options(num_cpus=1, name=f"{cell.variant.name}/seed{cell.seed}/fly")
         pending[fly.remote(cell, refs[cell.steps[-1].name], submitted=time.time())] = cell
 
-    waiting = list(todo)
+    waiting = sorted(todo, key=lambda c: not c.trained)  # stable: the file's order within each part
     slots = max(1, int(ray.cluster_resources().get("CPU", cores)))
     failed = {}
     with tqdm(total=len(todo) + done, initial=done, desc="ablation cells", unit="cell") as bar:

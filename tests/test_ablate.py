@@ -252,6 +252,19 @@ def test_a_ctrl_c_or_kill_stops_the_ablation_within_seconds_and_records_its_comp
     assert len(json.loads((out / "ablation.json").read_text())["runs"]) == 1 and (out / "table.md").exists()
 
 
+@pytest.mark.slow  # about a minute: one cell trained again, on one CPU
+def test_a_rerun_flies_the_cells_left_trained_before_it_trains_any(smoke, tmp_path):
+    copy = tmp_path / "smoke"
+    shutil.copytree(smoke, copy, symlinks=True)
+    (copy / "cells" / "default-agent.gamma" / "seed1" / "cell.json").unlink()  # trained, not flown
+    shutil.rmtree(copy / "cells" / "default" / "seed1")  # not trained, and first in the file
+    run = ablate(str(SMOKE), "--cpus", "1", "--out", str(copy))
+    assert run.returncode == 0, run.stderr[-3000:]
+    flown, trained = (json.loads((copy / "cells" / v / "seed1" / "cell.json").read_text())
+                      for v in ("default-agent.gamma", "default"))  # fmt: skip
+    assert trained["submitted_at"] >= flown["finished_at"]
+
+
 def differing(config: str) -> set[str]:
     """The departures table's rows whose keys differ between the paper and the default preset."""
     paper, default = resolved(config, "paper"), resolved(config, "default")
