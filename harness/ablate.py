@@ -697,6 +697,9 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
         "trained round 0 only on it and flown; no learnt rounds, no selection",
     }[ab.protocol]
     scale = f", iteration counts scaled by {ab.iteration_scale:g}" if ab.iteration_scale != 1 else ""
+    runs = json.loads((out / "ablation.json").read_text())["runs"] if (out / "ablation.json").exists() else []
+    ran = (f"The {len(runs)} run(s) of `flyhil ablate` so far took {sum(r['wall_s'] for r in runs) / 3600:.1f} h of "
+           "wall time, each on its cores (`ablation.json`).") if runs else ""  # fmt: skip
     files = "; ".join(f"{g}: {', '.join(f'`{f}`' for f in fs)}" for g, fs in ab.evaluations.items())
     lines = [f"# Ablation: {path.stem}", "",
              f"`flyhil ablate {shlex.quote(str(path))}`: {CONFIG_NAMES.get(ab.config, ab.config)}, "
@@ -709,8 +712,9 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
              "the successful ones, wall hits per seed: each as mean ± sd (population) across the seeds done; "
              "each seed's own in `table.csv`.", "",
              f"Compute: {total:.0f} minutes in all so far, the wall times of the cells' stages and flights and of "
-             "the shared collections summed (each stage's tasks on the cores it was given; every run's own wall "
-             "time in `ablation.json`). Cell: one cell's wall time, mean ± sd across its seeds.", ""]  # fmt: skip
+             "the shared collections summed (each stage's tasks on the cores it was given; a stage resumed after "
+             f"a stop counts its last run only). {ran} Cell: one cell's wall time, mean ± sd across its seeds.",
+             ""]  # fmt: skip
     flown: dict[str, int] = {}
     trained: dict[str, int] = {}
     walls = []
@@ -727,8 +731,7 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
     if left := len(found) - len(walls):
         at = ""
         if walls:
-            mean, runs = sum(walls) / len(walls), out / "ablation.json"
-            cores = json.loads(runs.read_text())["runs"][-1]["cores"] if runs.exists() else 1
+            mean, cores = sum(walls) / len(walls), runs[-1]["cores"] if runs else 1
             at = (f": at the mean cell time so far, {mean:.0f} min, about {left * mean / 60:.1f} h of cell time, "
                   f"{left * mean / 60 / cores:.1f} h with {cores} side by side as in the last run")  # fmt: skip
         lines += [f"Still to run: {left} of {len(found)} cells{at}.", ""]

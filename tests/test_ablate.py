@@ -130,7 +130,10 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
         assert shared == {(smoke / "data" / f"seed{seed}" / "data").resolve()}
     a, b = (load_folder(smoke / "data" / s / "data") for s in ("seed0", "seed1"))
     assert not np.array_equal(a[0].position, b[0].position)
-    assert "Still to run" not in (smoke / "table.md").read_text()  # every cell done
+    md = (smoke / "table.md").read_text()
+    assert "Still to run" not in md  # every cell done
+    wall = json.loads((smoke / "ablation.json").read_text())["runs"][0]["wall_s"]
+    assert f"The 1 run(s) of `flyhil ablate` so far took {wall / 3600:.1f} h of wall time" in md
     with (smoke / "table.csv").open(newline="") as fh:
         table = list(csv.DictReader(fh))
     assert [t["variant"] for t in table] == ["default", "default-agent.gamma"]
