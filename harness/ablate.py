@@ -465,10 +465,10 @@ def training_versions(out: Path) -> list[str]:
     versions: list[str] = []
     for log in sorted(out.glob("train_r*/train_log.jsonl"), key=lambda p: int(p.parent.name[len("train_r") :])):
         lines = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
-        found = [x.get("code_version", "unknown") for x in lines[:1]] + [
-            x["resumed_at"] for x in lines if "resumed_at" in x
-        ]
-        versions += [v for v in found if v not in versions]
+        first = lines[0].get("code_version", "unknown") if lines else "unknown"
+        for v in [first, *(x["resumed_at"] for x in lines if "resumed_at" in x)]:
+            if v not in versions:
+                versions.append(v)
     return versions
 
 
