@@ -523,9 +523,13 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
     slots = max(1, int(ray.cluster_resources().get("CPU", cores)))
     failed = {}
     with tqdm(total=len(todo) + done, initial=done, desc="ablation cells", unit="cell") as bar:
+        shown = ""
         while waiting or pending:
             while waiting and len(pending) < slots:
                 submit(waiting.pop(0))
+            if (running := ", ".join(f"{c.variant.name}/seed{c.seed}" for c in pending.values())) != shown:
+                shown = running
+                bar.set_postfix_str(f"running {running}")
             # A timeout, so that a Ctrl-C is taken between waits and not only when a cell ends (hours).
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
             for ref in ready:

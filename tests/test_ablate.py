@@ -104,6 +104,7 @@ def smoke(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ablate") / "smoke"
     run = ablate(str(SMOKE), "--cpus", "2", "--out", str(out))
     assert run.returncode == 0, run.stderr[-3000:]
+    assert "running default/seed0, default/seed1" in run.stderr  # the progress bar names the cells running
     return out
 
 
