@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from harness.cage import CageConfig
@@ -66,6 +66,7 @@ def rig(seed: int, at_once: bool) -> tuple[I2CBus, TofRing, TofRingDriver]:
 
 @settings(max_examples=3, deadline=None)
 @given(seed=st.integers(0, 2**16))
+@example(seed=6227)  # polls that find every other one empty
 def test_a_ring_that_works_out_its_rangings_later_reads_as_one_that_measures_at_once(seed):
     rng = np.random.default_rng(seed)
     rigs = [rig(seed, at_once) for at_once in (False, True)]
@@ -91,7 +92,10 @@ def test_a_ring_that_works_out_its_rangings_later_reads_as_one_that_measures_at_
         assert np.array_equal(a.ranges_m, b.ranges_m, equal_nan=True) and np.array_equal(a.status, b.status)
         assert np.array_equal(a.fresh, b.fresh)
         fresh += a.fresh.sum()
-    assert fresh > 150
+    # Not a ring that says nothing. The polls fall 42 to 102 ms apart, any two intervals in a row over 114 ms,
+    # longer than a 72 ms ranging period: so each sensor reads fresh at least once in every two of the 11
+    # intervals. That is 5 fresh readings per sensor at least (seed 6227 gives 6; 150 failed there).
+    assert fresh >= 5 * 24
     for part in range(24):  # every register the host can read, results included
         images = [driver.sensors[part].read(0x0000, 0x0200) for _, _, driver in rigs]
         assert images[0] == images[1]
