@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from harness.fc.transport import LinkPipe
@@ -266,6 +266,7 @@ def test_stream_window_is_the_scan_of_every_sample(gaps: list[float], t_end: flo
 
 @settings(max_examples=10, deadline=None)
 @given(st.lists(st.floats(0.0, 0.05), min_size=1, max_size=12), st.integers(0, 3))
+@example([0.00026125833677816964], 0)  # a wait of less than one step
 def test_the_worlds_run_until_is_its_steps_one_by_one(waits: list[float], seed: int) -> None:
     """run_until steps on at once and hands the mocap a pose only when a frame is due; it must send the same
     datagrams at the same steps and leave the same physics as stepping one 2 kHz step at a time, however the
@@ -282,9 +283,9 @@ def test_the_worlds_run_until_is_its_steps_one_by_one(waits: list[float], seed: 
     for wait in waits:
         t += wait
         fast.run_until(t)
-        while slow.time_s < fast.time_s - 1e-9:
+        while slow.sim.time_s < fast.sim.time_s - 1e-9:  # the sim's clock: the FC's reads each step's start
             slow.step()
-    assert fast.time_s == slow.time_s and fast._k == slow._k
+    assert fast.sim.time_s == slow.sim.time_s and fast.time_s == slow.time_s
     assert fast.sim.state() == slow.sim.state()
     assert fast_sent == slow_sent and len(fast_sent) == fast.mocap.frames_sent
     fast.close(), slow.close()
