@@ -288,4 +288,5 @@ def test_the_worlds_run_until_is_its_steps_one_by_one(waits: list[float], seed: 
     assert fast.sim.time_s == slow.sim.time_s and fast.time_s == slow.time_s
     assert fast.sim.state() == slow.sim.state()
     assert fast_sent == slow_sent and len(fast_sent) == fast.mocap.frames_sent
-    fast.close(), slow.close()
+    fast.close()
+    slow.close()
