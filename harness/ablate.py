@@ -15,7 +15,9 @@ Every (variant, training seed) is a cell, run as Ray tasks through the pipeline 
 alone (no goal trim, no measured position) on every evaluation file. Two protocols:
   full    the whole pipeline per cell: its own PID collection, rounds and selection;
   round0  one PID collection per training seed (OUT/data/seed<N>/), every variant trained round 0 on those
-          same episodes; a variant that changes nothing before round 1 is moot and listed, not run.
+          same episodes; a variant that changes nothing before round 1 is moot and listed, not run. Cells
+          whose model phase is the default preset's to the bit begin where the seed's one shared model phase
+          ended (OUT/data/seed<N>/model_phase; learner/training/train.py's `model_phase_key`).
 A cell is done once its OUT/cells/<variant>/seed<N>/cell.json is written (its resolved config, commit and wall
 times); a rerun skips done cells and resumes the others stage by stage. OUT/table.md and OUT/table.csv hold
 mean +- sd across the seeds of success, time to success, final position error and wall hits per evaluation
@@ -52,7 +54,7 @@ from learner.onboard.recorder import code_version
 from learner.onboard.streams import CONFIGS
 from learner.paths import atomic_write
 from learner.training.presets import merge, parse_set
-from learner.training.train import load_config, resolve
+from learner.training.train import adopt_model_phase, load_config, model_phase_key, resolve, train
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "learner.md"
 PROTOCOLS = ("full", "round0")
@@ -171,6 +173,20 @@ class Step:
 
 
 @dataclass(frozen=True)
+class ModelPhase:
+    """A training seed's shared model phase (round0): the default preset's round-0 training up to the end of
+    its model phase, in OUT/data/seed<N>/model_phase, where every cell with the same `model_phase_key` begins."""
+
+    out: Path
+    config: str
+    preset: str
+    overrides: dict[str, Any]
+
+    def train_config(self) -> Any:
+        return load_config(self.config, self.preset, self.overrides | {"agent_iterations": 0})
+
+
+@dataclass(frozen=True)
 class Cell:
     """A variant trained with one seed: its pipeline row and the stages this protocol runs of it."""
 
@@ -180,6 +196,12 @@ class Cell:
     steps: tuple[Step, ...]
     protocol: str
     evaluations: dict[str, tuple[str, ...]]
+    model_phase: ModelPhase | None = None  # where its training begins, if not at iteration 0
+
+    @property
+    def begun(self) -> bool:
+        """Its round-0 training has a checkpoint: it goes on from there, not from a shared model phase."""
+        return (self.row.out / "train_r0" / "checkpoint.pt").exists()
 
     @property
     def record(self) -> Path:
@@ -370,7 +392,8 @@ def cells(ab: Ablation, path: Path, out: Path, cores: int) -> tuple[list[Cell], 
             raise ValueError(f"{path}: variant {v.name}: {e}") from None
         return plan, overrides, {k: x for k, x in first.items() if k not in AFTER_ROUND0}
 
-    bases = {p: built(Variant(p, p, p, {}))[2] for p in (ab.paper, ab.default)}
+    based = {p: built(Variant(p, p, p, {})) for p in (ab.paper, ab.default)}
+    bases = {p: b[2] for p, b in based.items()}
     found, moot = [], []
     collections: dict[int, Row] = {}
     for v in variants(ab, path):
@@ -400,7 +423,14 @@ def cells(ab: Ablation, path: Path, out: Path, cores: int) -> tuple[list[Cell], 
                 if any(getattr(plan, k) != getattr(shared, k) for k in COLLECTION):
                     raise ValueError(f"{path}: variant {v.name} changes the PID collection ({', '.join(COLLECTION)}),"
                                      " which the round0 protocol shares: run it with protocol = 'full'")  # fmt: skip
-            found.append(Cell(v, seed, row, tuple(todo), ab.protocol, ab.evaluations))
+            phase = None
+            if ab.protocol == "round0":
+                phase = ModelPhase(collections[seed].out / "model_phase", ab.config, ab.default,
+                                   based[ab.default][1] | {"seed": seed})  # fmt: skip
+                key = model_phase_key(phase.train_config())
+                if key is None or model_phase_key(load_config(row.config, row.preset, row.overrides)) != key:
+                    phase = None
+            found.append(Cell(v, seed, row, tuple(todo), ab.protocol, ab.evaluations, phase))
     for cell in found:
         _check_record(cell, path)
     return found, collections, moot
@@ -452,6 +482,7 @@ def fly_cell(cell: Cell, *after: dict, submitted: float | None = None) -> dict:
     body = _identity(cell) | {"variant": cell.variant.name, "label": cell.variant.label, "seed": cell.seed,
                               "departure": cell.variant.departure, "round": chosen, "code_version": code_version(),
                               "train_code_versions": training_versions(row.out),
+                              "model_phase_from": model_phase_from(row.out),
                               "stages_s": stages_s, "fly_s": round(fly_s, 1),
                               "wall_s": round(sum(stages_s.values()) + fly_s, 1), "submitted_at": submitted,
                               "finished_at": time.time()}  # fmt: skip
@@ -470,6 +501,35 @@ def training_versions(out: Path) -> list[str]:
             if v not in versions:
                 versions.append(v)
     return versions
+
+
+def model_phase_from(out: Path) -> str | None:
+    """The shared model phase the cell's round-0 training began from (its log's first line), if any."""
+    log = out / "train_r0" / "train_log.jsonl"
+    first = log.read_text().split("\n", 1)[0] if log.exists() else ""
+    return json.loads(first).get("model_phase_from") if first else None
+
+
+def train_model_phase(phase: ModelPhase, data: Path, *after: dict) -> float:
+    """A seed's shared model phase, as a Ray task after its collection (`after`), timed in the collection's
+    stages.json beside it; output to logs/model_phase.log there. Returns its seconds."""
+    from harness.pipeline import Stage
+
+    folder = phase.out.parent
+    log = folder / "logs" / "model_phase.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    stage = Stage("model_phase", ("collect_pid",), lambda: train(phase.train_config(), data, phase.out))
+    with log.open("a") as fh, redirect_stdout(fh), redirect_stderr(fh):
+        Stages(folder / "stages.json").run(stage)
+    return Stages(folder / "stages.json").done["model_phase"]
+
+
+def begin_from_model_phase(cell: Cell, *after: Any) -> None:
+    """A Ray task after the seed's shared model phase (`after`): the cell's round-0 training set to go on from
+    its end (learner/training/train.py, `adopt_model_phase`)."""
+    assert cell.model_phase is not None
+    cfg = load_config(cell.row.config, cell.row.preset, cell.row.overrides)
+    adopt_model_phase(cfg, cell.model_phase.out, cell.row.out / "train_r0")
 
 
 def _link_data(cell: Cell, shared: Row) -> None:
@@ -498,12 +558,18 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
     import ray
 
     stage_task, fly_task = ray.remote(run_stage), ray.remote(fly_cell)
-    shared = {}
+    phase_task, begin_task = ray.remote(train_model_phase), ray.remote(begin_from_model_phase)
+    shared, phases = {}, {}
     for seed, row in collections.items():
         if any(c.seed == seed for c in todo):
             (collect,) = [s for s in stages(row) if s.name == "collect_pid"]
             shared[seed] = stage_task.options(**_options(collect, f"data/seed{seed}/collect_pid")).remote(
                 row, "collect_pid"
+            )
+        if phase := next((c.model_phase for c in todo if c.seed == seed and c.model_phase and not c.begun), None):
+            threads = phase.train_config().threads
+            phases[seed] = phase_task.options(num_cpus=threads, name=f"data/seed{seed}/model_phase").remote(
+                phase, row.out / "data", shared[seed]
             )
     pending: dict[Any, Cell] = {}
 
@@ -512,6 +578,9 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
         if cell.protocol == "round0":
             _link_data(cell, collections[cell.seed])
             refs["collect_pid"] = shared[cell.seed]
+            if cell.model_phase and not cell.begun:  # its training's first stage waits for this
+                name = f"{cell.variant.name}/seed{cell.seed}/begin_from_model_phase"
+                refs["collect_pid"] = begin_task.options(name=name).remote(cell, phases[cell.seed])
         for stage in cell.steps:
             name = f"{cell.variant.name}/seed{cell.seed}/{stage.name}"
             waits = [refs[d] for d in stage.after]
@@ -691,7 +760,8 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
     writer.writerows(rows)
     atomic_write(out / "table.csv", lambda fh: fh.write(text.getvalue().encode()))
     shared = {s: Stages(r.out / "stages.json").done.get("collect_pid") for s, r in collections.items()}
-    total = sum(r["compute_minutes"] for r in rows) + sum(v or 0 for v in shared.values()) / 60
+    phases = {s: v for s, r in collections.items() if (v := Stages(r.out / "stages.json").done.get("model_phase"))}
+    total = sum(r["compute_minutes"] for r in rows) + sum(v or 0 for v in (*shared.values(), *phases.values())) / 60
     collected = ", ".join(f"seed {s} took {v / 60:.1f} min" for s, v in shared.items() if v)
     protocol = {
         "full": "`full`: each cell the whole pipeline of `flyhil reproduce` (its own PID collection, "
@@ -716,15 +786,16 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
              "the successful ones, wall hits per seed: each as mean ± sd (population) across the seeds done; "
              "each seed's own in `table.csv`.", "",
              f"Compute: {total:.0f} minutes in all so far, the wall times of the cells' stages and flights and of "
-             "the shared collections summed (each stage's tasks on the cores it was given; a stage resumed after "
-             f"a stop counts its last run only). {ran} Cell: one cell's wall time, mean ± sd across its seeds.",
-             ""]  # fmt: skip
+             "the shared collections and model phases summed (each stage's tasks on the cores it was given; a "
+             f"stage resumed after a stop counts its last run only). {ran} Cell: one cell's wall time, mean ± sd "
+             "across its seeds.", ""]  # fmt: skip
     flown: dict[str, int] = {}
     trained: dict[str, int] = {}
-    walls = []
+    walls, adopted = [], 0
     for c in found:
         if c.record.exists():
             record = json.loads(c.record.read_text())
+            adopted += bool(record.get("model_phase_from"))
             flown[record["code_version"]] = flown.get(record["code_version"], 0) + 1
             for v in record.get("train_code_versions", ["unknown"]):
                 trained[v] = trained.get(v, 0) + 1
@@ -732,6 +803,12 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
     if flown:
         counts = [", ".join(f"`{k}` ({n})" for k, n in d.items()) for d in (flown, trained)]
         lines += [f"Cells flown at {counts[0]}; trained at {counts[1]} (a resumed training counts at each).", ""]
+    if adopted:
+        took = ", ".join(f"seed {s} took {v / 60:.1f} min" for s, v in phases.items())
+        lines += [f"{adopted} cells began their training where their seed's shared model phase ended "
+                  f"(`data/seed<N>/model_phase`: the `{ab.default}` preset's model phase, {took or 'not timed'}), "
+                  "as their model phase is the same to the bit (`model_phase_key`): their Cell time leaves it "
+                  "out, the total counts it once.", ""]  # fmt: skip
     if left := len(found) - len(walls):
         at = ""
         if walls:

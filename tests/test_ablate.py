@@ -120,6 +120,7 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
         assert r["train_config"]["seed"] == int(c[-1]) and r["round"] == 0 and r["code_version"] != "unknown"
         assert r["train_code_versions"] == [r["code_version"]]  # trained in one go by the code that flew it
         assert list(r["stages_s"]) == ["train_r0"] and r["wall_s"] >= r["fly_s"] > 0
+        assert r["model_phase_from"] == f"../../../../data/seed{r['seed']}/model_phase"  # from train_r0
     # Two cells at a time on 2 CPUs, in the file's order: each later cell handed to Ray when an earlier one ended.
     spans = [(records[c]["submitted_at"], records[c]["finished_at"]) for c in cells]
     assert max(sum(a <= t < b for a, b in spans) for t, _ in spans) <= 2
@@ -131,6 +132,14 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
         assert shared == {(smoke / "data" / f"seed{seed}" / "data").resolve()}
     a, b = (load_folder(smoke / "data" / s / "data") for s in ("seed0", "seed1"))
     assert not np.array_equal(a[0].position, b[0].position)
+    # Each seed's cells began where its one model phase ended: their logs share its lines, and its time is its own.
+    for seed in (0, 1):
+        assert json.loads((smoke / "data" / f"seed{seed}" / "stages.json").read_text()).keys() == {
+            "collect_pid", "model_phase"}  # fmt: skip
+        logs = [(smoke / "cells" / v / f"seed{seed}" / "train_r0" / "train_log.jsonl").read_text().splitlines()
+                for v in ("default", "default-agent.gamma")]  # fmt: skip
+        phase = (smoke / "data" / f"seed{seed}" / "model_phase" / "train_log.jsonl").read_text().splitlines()
+        assert logs[0][1 : len(phase)] == logs[1][1 : len(phase)] == phase[1:]
     md = (smoke / "table.md").read_text()
     assert "Still to run" not in md  # every cell done
     wall = json.loads((smoke / "ablation.json").read_text())["runs"][0]["wall_s"]
@@ -152,8 +161,9 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
         assert float(t["compute_minutes"]) == round(sum(walls) / 60, 1)
     md = (smoke / "table.md").read_text()
     assert (
-        "Protocol `round0`" in md and "scaled by 0.25" in md and "| default − Discount 0.9 | 2/2 | 15 / 5 / 5 |" in md
+        "Protocol `round0`" in md and "scaled by 0.25" in md and "| default − Discount 0.9 | 2/2 | 15 / 15 / 5 |" in md
     )
+    assert "4 cells began their training where their seed's shared model phase ended" in md
     # The departure's worth: what removing it cost each seed, against its spread across the seeds.
     cost, spread = difference(rates["default-agent.gamma"], rates["default"])
     line = f"| default − Discount 0.9 | default preset | 2 | {cost:+.0f} ± {spread:.0f} | {reading(cost, spread)} |"

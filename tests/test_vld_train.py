@@ -101,6 +101,45 @@ def test_resuming_gives_the_same_parameters_as_an_uninterrupted_run(data, tmp_pa
         train(tiny(seed=5), data, tmp_path / "resumed", progress=False)
 
 
+@pytest.mark.parametrize("agent", [{"gamma": 0.5, "policy_lr": 1e-2}, {"action_scale": [0.3, 0.3, 0.3, 0.1]}])
+def test_a_run_begun_from_a_shared_model_phase_is_the_run_trained_alone_to_the_bit(data, tmp_path, agent):
+    """flyhil ablate's agent-only variants begin where the default preset's model phase ended."""
+    base, variant = tiny(agent_start=30), tiny(agent_start=30, agent=agent)
+    assert train_mod.model_phase_key(base) == train_mod.model_phase_key(variant) is not None
+    train(variant, data, tmp_path / "alone", progress=False)
+    train(dataclasses.replace(base, agent_iterations=0), data, tmp_path / "shared", progress=False)
+    train_mod.adopt_model_phase(variant, tmp_path / "shared", tmp_path / "adopted")
+    train(variant, data, tmp_path / "adopted", progress=False)
+    a = torch.load(tmp_path / "alone" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "adopted" / "checkpoint.pt", weights_only=True)
+    for part in ("model", "policy", "value", "target"):
+        for key in a[part]:
+            torch.testing.assert_close(b[part][key], a[part][key], rtol=0, atol=0, msg=f"{part}.{key}")
+    assert a["opt_policy"]["param_groups"] == b["opt_policy"]["param_groups"]  # this config's learning rate
+    logs = [[json.loads(line) for line in (tmp_path / run / "train_log.jsonl").read_text().splitlines()]
+            for run in ("alone", "adopted")]  # fmt: skip
+    assert logs[1][0]["model_phase_from"] == "../shared" and logs[1][0]["config"] == logs[0][0]["config"]
+    figures = [[{k: v for k, v in x.items() if k.startswith(("imagined", "value", "policy"))} for x in log
+                if "resumed_at" not in x] for log in logs]  # fmt: skip
+    assert figures[0] == figures[1]  # the model phase's lines and the agent's
+
+
+def test_a_model_phase_is_shared_only_where_nothing_in_it_differs(data, tmp_path):
+    base = tiny(agent_start=30)
+    key = train_mod.model_phase_key
+    assert key(tiny()) is None  # tiny's agent trains inside its model phase
+    assert key(tiny(agent_start=30, agent={"knots": 2})) != key(base)  # its policy takes other draws at its start
+    assert key(tiny(agent_start=30, model_lr=1e-2)) != key(base)
+    assert key(tiny(agent_start=30, iterations=40)) != key(base)
+    train(dataclasses.replace(base, agent_iterations=0), data, tmp_path / "shared", progress=False)
+    with pytest.raises(ValueError, match="another model phase"):
+        train_mod.adopt_model_phase(tiny(agent_start=30, model_lr=1e-2), tmp_path / "shared", tmp_path / "a")
+    train(base, data, tmp_path / "shared", progress=False)  # on into its controller phase
+    with pytest.raises(ValueError, match="not the end of its model phase"):
+        train_mod.adopt_model_phase(base, tmp_path / "shared", tmp_path / "b")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
 def test_the_controller_phase_fits_the_reward_head_then_trains_the_agent_on_the_frozen_filter(data, tmp_path):
     run = tmp_path / "run"
     train(tiny(agent_iterations=0), data, run, progress=False)

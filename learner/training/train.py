@@ -13,17 +13,20 @@ presets. Each part has its own Adam optimiser and update rate.
 
 Outputs in the run folder: checkpoint.pt (everything, to resume), controller.pt (the onboard parts only),
 train_log.jsonl (the config and code version, then one line of metrics per evaluation, and the code version
-wherever a run was resumed) and model_predictions.png beside it. Checkpoints are
-written atomically; a non-finite loss term or gradient stops the run naming the term, before any parameter
-is touched, and the last good checkpoint stays as it was.
+wherever a run was resumed) and model_predictions.png beside it. A run may begin from another run's model
+phase where nothing in it differs (`model_phase_key`, `adopt_model_phase`). Checkpoints are written
+atomically; a non-finite loss term or gradient stops the run naming the term, before any parameter is
+touched, and the last good checkpoint stays as it was.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +43,7 @@ from learner.model.reward import reward
 from learner.model.vld import VLD, VLDConfig, relative_goal_dim
 from learner.onboard.episode import load_folder
 from learner.onboard.recorder import code_version
+from learner.paths import atomic_write
 from learner.timing import SUB_ACTIONS
 from learner.training.figures import column_index, figure_stream, plot_predictions
 from learner.training.imagination import actor_gradients, agent_losses, polyak
@@ -75,6 +79,74 @@ class TrainConfig:
     vld: VLDConfig = field(default_factory=VLDConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     loss: LossWeights = field(default_factory=LossWeights)
+
+
+# What a run may change on resuming: more iterations of either phase, another device. Any other change makes
+# another run.
+RESUMABLE = ("iterations", "agent_iterations", "device", "threads")
+
+
+def same_run(cfg: TrainConfig) -> dict[str, Any]:
+    """The config as a checkpoint must match it to be resumed."""
+    return {k: v for k, v in dataclasses.asdict(cfg).items() if k not in RESUMABLE}
+
+
+def agent_parts(cfg: TrainConfig) -> tuple[Policy, Value]:
+    """A fresh policy and critic, drawn from torch's random stream (after the model's draws, in `train`)."""
+    state_dim, goal_dim = cfg.vld.z_dim + cfg.vld.s_dim, GOAL_DIM + relative_goal_dim(cfg.vld)
+    return Policy(state_dim, goal_dim, cfg.agent), Value(state_dim, goal_dim, cfg.agent)
+
+
+def agent_optimisers(cfg: TrainConfig, policy: Policy, value: Value) -> tuple[torch.optim.Adam, torch.optim.Adam]:
+    """The actor's and the critic's Adams (apart from the model's, so the actor's loss never moves the model)."""
+    actor = torch.optim.Adam(policy.parameters(), cfg.agent.policy_lr)
+    return actor, torch.optim.Adam(value.parameters(), cfg.agent.value_lr)
+
+
+def model_phase_key(cfg: TrainConfig) -> str | None:
+    """What every number of the model phase depends on, so that runs with the same key train the same model
+    phase, to the bit: the config less the agent's part and the controller iterations, and how many random
+    draws the policy and critic take at their start (before the model phase's own draws). None where the agent
+    trains inside the model phase (`agent_start` before its end)."""
+    if cfg.agent_start < cfg.iterations:
+        return None
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        agent_parts(cfg)
+        draws = hashlib.sha256(torch.get_rng_state().numpy().tobytes()).hexdigest()
+    config = {k: v for k, v in same_run(cfg).items() if k != "agent"} | {"iterations": cfg.iterations}
+    return json.dumps({"config": config, "agent_draws": draws}, sort_keys=True)
+
+
+def adopt_model_phase(cfg: TrainConfig, shared: str | Path, out_dir: str | Path) -> None:
+    """Begin run `cfg` in out_dir where another run's model phase ended (shared/checkpoint.pt at the end of its
+    model phase, with the same `model_phase_key`): its model, model optimiser and random streams, with the
+    policy and critic as they began there, which the model phase left untouched, under this config's own
+    settings. `train(cfg, ..., out_dir)` then goes on as the run alone would, to the bit. The log begins with
+    the shared phase's, its first line naming it (`model_phase_from`). A run already begun is left alone."""
+    shared, out_dir = Path(shared), Path(out_dir)
+    if (out_dir / "checkpoint.pt").exists():
+        return
+    ckpt = torch.load(shared / "checkpoint.pt", map_location="cpu", weights_only=True)
+    if model_phase_key(cfg) is None or ckpt.get("model_phase_key") != model_phase_key(cfg):
+        raise ValueError(f"{shared} trained another model phase than this config's: it cannot be adopted")
+    if ckpt["iteration"] != cfg.iterations or ckpt["opt_policy"]["state"] or ckpt["opt_value"]["state"]:
+        raise ValueError(f"{shared} is at iteration {ckpt['iteration']}, not the end of its model phase, "
+                         f"{cfg.iterations}: train it there first")  # fmt: skip
+    policy, value = agent_parts(cfg)
+    for part, name in ((policy, "policy"), (value, "value")):  # the shared start's draws; this config's buffers
+        part.load_state_dict({k: ckpt[name][k] for k, _ in part.named_parameters()}, strict=False)
+    opt_policy, opt_value = agent_optimisers(cfg, policy, value)
+    lines = [json.loads(line) for line in (shared / "train_log.jsonl").read_text().splitlines() if line.strip()]
+    first = lines[0] | {"config": dataclasses.asdict(cfg), "model_phase_from": os.path.relpath(shared, out_dir)}
+    log = [first, *(x for x in lines[1:] if x["iteration"] <= cfg.iterations)]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write(out_dir / "train_log.jsonl", lambda fh: fh.write("".join(json.dumps(x) + "\n" for x in log).encode()))
+    agent = {"policy": policy, "value": value, "target": copy.deepcopy(value), "opt_policy": opt_policy,
+             "opt_value": opt_value}  # fmt: skip
+    kept = ("iteration", "model_iterations", "model_phase_key", "torch_rng", "numpy_rng", "model", "opt_model")
+    body = {k: ckpt[k] for k in kept} | {"config": json.dumps(same_run(cfg), sort_keys=True)}
+    atomic_torch_save(body | {k: v.state_dict() for k, v in agent.items()}, out_dir / "checkpoint.pt")
 
 
 def resolve(config: str = "mocapvel", preset: str = "default", overrides: dict[str, Any] | None = None) -> dict:
@@ -161,22 +233,16 @@ def train(
     # Model, agent, optimisers: three Adams, so the actor's loss can never move the model or the critic.
     model = VLD(cfg.vld, obs_dim, ACT_DIM, GOAL_DIM).to(device)
     model.reward_terms = (cfg.data.goal_scale, cfg.data.reward_scale, yaw_enabled)
-    state_dim = cfg.vld.z_dim + cfg.vld.s_dim
-    goal_dim = GOAL_DIM + relative_goal_dim(cfg.vld)
-    policy = Policy(state_dim, goal_dim, cfg.agent).to(device)
-    value = Value(state_dim, goal_dim, cfg.agent).to(device)
+    policy, value = (part.to(device) for part in agent_parts(cfg))
     target = copy.deepcopy(value).requires_grad_(False)
     opt_model = torch.optim.Adam(model.parameters(), cfg.model_lr)
-    opt_policy = torch.optim.Adam(policy.parameters(), cfg.agent.policy_lr)
-    opt_value = torch.optim.Adam(value.parameters(), cfg.agent.value_lr)
+    opt_policy, opt_value = agent_optimisers(cfg, policy, value)
     parts = {"model": model, "policy": policy, "value": value, "target": target}
     optimisers = {"opt_model": opt_model, "opt_policy": opt_policy, "opt_value": opt_value}
 
-    # Resume. A run may go on with more iterations of either phase or on another device; any other change
-    # makes another run.
-    resumable = ("iterations", "agent_iterations", "device", "threads")
-    same_run = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in resumable}
-    ckpt_path, config_text = out_dir / "checkpoint.pt", json.dumps(same_run, sort_keys=True)
+    # Resume (see RESUMABLE).
+    ckpt_path, config_text = out_dir / "checkpoint.pt", json.dumps(same_run(cfg), sort_keys=True)
+    phase_key = model_phase_key(cfg)
     start, last_good = 0, "none yet"
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)  # load_state_dict moves it
@@ -206,7 +272,7 @@ def train(
     def save(iteration: int) -> str:
         atomic_torch_save(
             {"config": config_text, "iteration": iteration, "model_iterations": cfg.iterations,
-             "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state}
+             "model_phase_key": phase_key, "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state}
             | {k: v.state_dict() for k, v in (parts | optimisers).items()},
             ckpt_path,
         )  # fmt: skip
