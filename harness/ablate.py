@@ -66,8 +66,9 @@ AFTER_ROUND0 = ("warm_agent",)
 # The PID collection's schedule: the round0 protocol shares one collection, so no variant may change it.
 COLLECTION = ("pid_minutes", "episode_seconds")
 POLICY_ALONE = next(v for v in VARIANTS if v[0] == "learnt_policy_alone")  # (name, "model", trim, position)
-# What a commit of the output folder keeps: the table, the file, and each cell's record, flights, training log
-# and selection. The rest (episodes, checkpoints, stage logs) is rebuilt where it is missing.
+# What a commit of the output folder keeps: the table, the file, each cell's record, flights, training log and
+# selection, and the stage times (the shared collections' and model phases' are in no record, and the table
+# counts them). The rest (episodes, checkpoints, stage logs) is rebuilt where it is missing.
 GITIGNORE = """# flyhil ablate: commit the table and the cells' records; the rest is rebuilt where missing
 *
 !*/
@@ -80,6 +81,7 @@ GITIGNORE = """# flyhil ablate: commit the table and the cells' records; the res
 !flights_*.csv
 !train_log.jsonl
 !selection.json
+!stages.json
 """
 
 

@@ -228,7 +228,15 @@ def test_a_commit_of_the_ablation_folder_keeps_the_records_and_no_checkpoints_or
                            check=True).stdout  # fmt: skip
     names = {Path(line.split("'")[1]).name for line in added.splitlines()}
     assert names == {".gitignore", "ablation.toml", "ablation.json", "table.md", "table.csv", "cell.json",
-                     "flights_smoke-pair.csv", "train_log.jsonl"}  # fmt: skip
+                     "flights_smoke-pair.csv", "train_log.jsonl", "stages.json"}  # fmt: skip
+    # A clone of the commit remakes the same table, the shared collections' and model phases' times included.
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "ablation"], check=True)
+    subprocess.run(["git", "clone", "-q", str(repo), str(tmp_path / "clone")], check=True)
+    run = ablate(str(SMOKE), "--table-only", "--out", str(tmp_path / "clone"))
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert (tmp_path / "clone" / "table.md").read_text() == (smoke / "table.md").read_text()
 
 
 @pytest.mark.slow  # 45 s more: a second run of the command
