@@ -54,7 +54,7 @@ from learner.onboard.recorder import code_version
 from learner.onboard.streams import CONFIGS
 from learner.paths import atomic_write
 from learner.training.presets import merge, parse_set
-from learner.training.train import adopt_model_phase, load_config, model_phase_key, resolve, train
+from learner.training.train import TrainConfig, adopt_model_phase, load_config, model_phase_key, resolve, train
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "learner.md"
 PROTOCOLS = ("full", "round0")
@@ -184,7 +184,7 @@ class ModelPhase:
     preset: str
     overrides: dict[str, Any]
 
-    def train_config(self) -> Any:
+    def train_config(self) -> TrainConfig:
         return load_config(self.config, self.preset, self.overrides | {"agent_iterations": 0})
 
 
