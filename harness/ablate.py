@@ -621,13 +621,14 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
 def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool = False) -> Path:
     """The ablation of file `path` into folder `out` on Ray (a local Ray of `cores` CPUs without an address):
     the cells not yet done, then the table, also when the run is interrupted; returns the table's path.
-    `table_only`: the table of the cells done so far, running nothing."""
+    `table_only`: the table of the cells done so far, running nothing. Both bring the folder's .gitignore up to
+    date, so that a folder made by older code commits what today's table reads."""
     ab = load_ablation(path)
     check_out_dir(out)
     found, collections, moot = cells(ab, path, out, cores)
+    atomic_write(out / ".gitignore", lambda fh: fh.write(GITIGNORE.encode()))
     if table_only:
         return write_table(out, ab, path, found, collections, moot)
-    atomic_write(out / ".gitignore", lambda fh: fh.write(GITIGNORE.encode()))
     atomic_write(out / "ablation.toml", lambda fh: fh.write(path.read_bytes()))
     todo = [c for c in found if not c.record.exists()]
     started = time.perf_counter()

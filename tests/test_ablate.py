@@ -25,7 +25,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_mbac import parts
 
-from harness.ablate import DOC, Ablation, cells, departures, difference, load_ablation, reading, resolved, variants
+from harness.ablate import (
+    DOC,
+    GITIGNORE,
+    Ablation,
+    cells,
+    departures,
+    difference,
+    load_ablation,
+    reading,
+    resolved,
+    variants,
+)
 from harness.cli import main
 from harness.results import mean_std, read_flights
 from learner.onboard.episode import load_folder
@@ -192,6 +203,7 @@ def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smok
     runs = json.loads((copy / "ablation.json").read_text())["runs"]
     (copy / "table.md").unlink()
     shutil.rmtree(copy / "cells" / "default-agent.gamma" / "seed1")  # a cell not finished
+    (copy / ".gitignore").write_text("*\n!*/\n!table.md\n")  # an older allow-list, short of today's records
     run = ablate(str(SMOKE), "--table-only", "--out", str(copy))
     assert run.returncode == 0, run.stderr[-2000:]
     md = (copy / "table.md").read_text()
@@ -204,6 +216,7 @@ def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smok
     )
     assert json.loads((copy / "ablation.json").read_text())["runs"] == runs  # no run recorded
     assert not (copy / "cells" / "default-agent.gamma" / "seed1").exists()  # and none started
+    assert (copy / ".gitignore").read_text() == GITIGNORE
 
 
 @pytest.mark.parametrize("table", sorted(ROOT.glob("docs/experiments/ablation/*/table.md")) or [None])
