@@ -101,6 +101,25 @@ def test_resuming_gives_the_same_parameters_as_an_uninterrupted_run(data, tmp_pa
         train(tiny(seed=5), data, tmp_path / "resumed", progress=False)
 
 
+def log_of(run):
+    """A training log's lines less the marks of where it was resumed and with what code."""
+    lines = [json.loads(line) for line in (run / "train_log.jsonl").read_text().splitlines()]
+    return [{k: v for k, v in x.items() if k != "code_version"} for x in lines if "resumed_at" not in x]
+
+
+def test_a_run_killed_between_a_log_line_and_its_checkpoint_resumes_to_the_same_log(data, tmp_path):
+    """The line past the checkpoint is trained again, not repeated, and the model's last figures go on into the
+    controller phase's lines as in a run never stopped."""
+    train(tiny(agent_iterations=20), data, tmp_path / "straight", progress=False)
+    run = tmp_path / "resumed"
+    train(tiny(agent_iterations=10), data, run, progress=False)
+    with (run / "train_log.jsonl").open("a") as fh:  # written before the kill; its checkpoint never was
+        fh.write(json.dumps({"iteration": 50, "elbo": 0.0}) + "\n")
+    train(tiny(agent_iterations=20), data, run, progress=False)
+    straight = log_of(tmp_path / "straight")
+    assert log_of(run)[1:] == straight[1:] and "elbo" in straight[-1] and "value_loss" in straight[-1]
+
+
 @pytest.mark.parametrize("agent", [{"gamma": 0.5, "policy_lr": 1e-2}, {"action_scale": [0.3, 0.3, 0.3, 0.1]}])
 def test_a_run_begun_from_a_shared_model_phase_is_the_run_trained_alone_to_the_bit(data, tmp_path, agent):
     """flyhil ablate's agent-only variants begin where the default preset's model phase ended."""
@@ -119,9 +138,7 @@ def test_a_run_begun_from_a_shared_model_phase_is_the_run_trained_alone_to_the_b
     logs = [[json.loads(line) for line in (tmp_path / run / "train_log.jsonl").read_text().splitlines()]
             for run in ("alone", "adopted")]  # fmt: skip
     assert logs[1][0]["model_phase_from"] == "../shared" and logs[1][0]["config"] == logs[0][0]["config"]
-    figures = [[{k: v for k, v in x.items() if k.startswith(("imagined", "value", "policy"))} for x in log
-                if "resumed_at" not in x] for log in logs]  # fmt: skip
-    assert figures[0] == figures[1]  # the model phase's lines and the agent's
+    assert log_of(tmp_path / "adopted")[1:] == log_of(tmp_path / "alone")[1:]  # the model phase's lines and the agent's
 
 
 def test_a_model_phase_is_shared_only_where_nothing_in_it_differs(data, tmp_path):
@@ -138,6 +155,25 @@ def test_a_model_phase_is_shared_only_where_nothing_in_it_differs(data, tmp_path
     with pytest.raises(ValueError, match="not the end of its model phase"):
         train_mod.adopt_model_phase(base, tmp_path / "shared", tmp_path / "b")
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    assert key(tiny(agent_start=30, device="cuda")) is None  # not reproducible to the bit
+
+
+def test_a_model_phase_is_adopted_only_by_a_config_whose_agent_began_the_same(data, tmp_path, monkeypatch):
+    """Same draws, other values (as a new initialisation option would give): the key alone cannot tell."""
+    base = tiny(agent_start=30)
+    train(dataclasses.replace(base, agent_iterations=0), data, tmp_path / "shared", progress=False)
+    real = train_mod.agent_parts
+
+    def zero_critic(cfg):
+        policy, value = real(cfg)
+        torch.nn.init.zeros_(list(value.parameters())[-1])
+        return policy, value
+
+    monkeypatch.setattr(train_mod, "agent_parts", zero_critic)
+    assert train_mod.model_phase_key(base) is not None
+    with pytest.raises(ValueError, match="began otherwise than this config's"):
+        train_mod.adopt_model_phase(base, tmp_path / "shared", tmp_path / "a")
+    assert not (tmp_path / "a").exists()
 
 
 def test_the_controller_phase_fits_the_reward_head_then_trains_the_agent_on_the_frozen_filter(data, tmp_path):

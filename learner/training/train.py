@@ -107,8 +107,9 @@ def model_phase_key(cfg: TrainConfig) -> str | None:
     """What every number of the model phase depends on, so that runs with the same key train the same model
     phase, to the bit: the config less the agent's part and the controller iterations, and how many random
     draws the policy and critic take at their start (before the model phase's own draws). None where the agent
-    trains inside the model phase (`agent_start` before its end)."""
-    if cfg.agent_start < cfg.iterations:
+    trains inside the model phase (`agent_start` before its end), and off the CPU, where training is not
+    reproducible to the bit."""
+    if cfg.agent_start < cfg.iterations or cfg.device != "cpu":
         return None
     with torch.random.fork_rng():
         torch.manual_seed(0)
@@ -116,6 +117,15 @@ def model_phase_key(cfg: TrainConfig) -> str | None:
         draws = hashlib.sha256(torch.get_rng_state().numpy().tobytes()).hexdigest()
     config = {k: v for k, v in same_run(cfg).items() if k != "agent"} | {"iterations": cfg.iterations}
     return json.dumps({"config": config, "agent_draws": draws}, sort_keys=True)
+
+
+def agent_start_digest(cfg: TrainConfig) -> str:
+    """A digest of the policy's and critic's starting values from a fixed random state: a run adopting another's
+    model phase takes that run's agent as it began, which is its own only where these match."""
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        values = [p.detach().numpy().tobytes() for part in agent_parts(cfg) for p in part.parameters()]
+    return hashlib.sha256(b"".join(values)).hexdigest()
 
 
 def adopt_model_phase(cfg: TrainConfig, shared: str | Path, out_dir: str | Path) -> None:
@@ -130,6 +140,8 @@ def adopt_model_phase(cfg: TrainConfig, shared: str | Path, out_dir: str | Path)
     ckpt = torch.load(shared / "checkpoint.pt", map_location="cpu", weights_only=True)
     if model_phase_key(cfg) is None or ckpt.get("model_phase_key") != model_phase_key(cfg):
         raise ValueError(f"{shared} trained another model phase than this config's: it cannot be adopted")
+    if ckpt.get("agent_start", agent_start_digest(cfg)) != agent_start_digest(cfg):  # older checkpoints lack it
+        raise ValueError(f"{shared}: its policy and critic began otherwise than this config's: it cannot be adopted")
     if ckpt["iteration"] != cfg.iterations or ckpt["opt_policy"]["state"] or ckpt["opt_value"]["state"]:
         raise ValueError(f"{shared} is at iteration {ckpt['iteration']}, not the end of its model phase, "
                          f"{cfg.iterations}: train it there first")  # fmt: skip
@@ -144,7 +156,8 @@ def adopt_model_phase(cfg: TrainConfig, shared: str | Path, out_dir: str | Path)
     atomic_write(out_dir / "train_log.jsonl", lambda fh: fh.write("".join(json.dumps(x) + "\n" for x in log).encode()))
     agent = {"policy": policy, "value": value, "target": copy.deepcopy(value), "opt_policy": opt_policy,
              "opt_value": opt_value}  # fmt: skip
-    kept = ("iteration", "model_iterations", "model_phase_key", "torch_rng", "numpy_rng", "model", "opt_model")
+    kept = ("iteration", "model_iterations", "model_phase_key", "agent_start", "torch_rng", "numpy_rng", "model",
+            "opt_model")  # fmt: skip
     body = {k: ckpt[k] for k in kept} | {"config": json.dumps(same_run(cfg), sort_keys=True)}
     atomic_torch_save(body | {k: v.state_dict() for k, v in agent.items()}, out_dir / "checkpoint.pt")
 
@@ -242,7 +255,7 @@ def train(
 
     # Resume (see RESUMABLE).
     ckpt_path, config_text = out_dir / "checkpoint.pt", json.dumps(same_run(cfg), sort_keys=True)
-    phase_key = model_phase_key(cfg)
+    phase_key, agent_start = model_phase_key(cfg), agent_start_digest(cfg)
     start, last_good = 0, "none yet"
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)  # load_state_dict moves it
@@ -256,6 +269,8 @@ def train(
         for name, obj in (parts | optimisers).items():
             obj.load_state_dict(ckpt[name])
         torch.set_rng_state(ckpt["torch_rng"])
+        if "cuda_rng" in ckpt and device.type == "cuda":
+            torch.cuda.set_rng_state(ckpt["cuda_rng"], device)
         rng.bit_generator.state = ckpt["numpy_rng"]
         start, last_good = ckpt["iteration"], f"{ckpt_path} (iteration {ckpt['iteration']})"
     elif warm_start is not None:
@@ -272,7 +287,9 @@ def train(
     def save(iteration: int) -> str:
         atomic_torch_save(
             {"config": config_text, "iteration": iteration, "model_iterations": cfg.iterations,
-             "model_phase_key": phase_key, "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state}
+             "model_phase_key": phase_key, "agent_start": agent_start, "torch_rng": torch.get_rng_state(),
+             "numpy_rng": rng.bit_generator.state}
+            | ({"cuda_rng": torch.cuda.get_rng_state(device)} if device.type == "cuda" else {})
             | {k: v.state_dict() for k, v in (parts | optimisers).items()},
             ckpt_path,
         )  # fmt: skip
@@ -305,10 +322,16 @@ def train(
             "code_version": code_version(),
         }
         log_path.write_text(json.dumps(first) + "\n")
-    elif start < total:  # what code trains on from here, which may not be the code that began the run
-        with log_path.open("a") as fh:
-            fh.write(json.dumps({"iteration": start, "resumed_at": code_version()}) + "\n")
-    metrics: dict[str, float] = {}
+        metrics: dict[str, float] = {}
+    else:
+        # Lines past the checkpoint (a kill between a line and its checkpoint) are trained again: dropped here. The
+        # last figures go on into the next lines, as in a run never stopped.
+        kept_lines = [x for x in map(json.loads, log_path.read_text().splitlines()) if x["iteration"] <= start]
+        if start < total:  # what code trains on from here, which may not be the code that began the run
+            kept_lines.append({"iteration": start, "resumed_at": code_version()})
+        atomic_write(log_path, lambda fh: fh.write("".join(json.dumps(x) + "\n" for x in kept_lines).encode()))
+        figures = [x for x in kept_lines[1:] if not x.keys() & {"resumed_at", "model_phase_from"}]
+        metrics = {k: v for k, v in figures[-1].items() if k != "iteration"} if figures else {}
     bar = tqdm(range(start, total), desc="train", unit="it", disable=not progress, initial=start, total=total)
     pool: dict[str, torch.Tensor] | None = None
     for it in bar:
