@@ -808,10 +808,10 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
         lines += [f"Cells flown at {counts[0]}; trained at {counts[1]} (a resumed training counts at each).", ""]
     if adopted:
         took = ", ".join(f"seed {s} took {v / 60:.1f} min" for s, v in phases.items())
-        lines += [f"{adopted} cells began their training where their seed's shared model phase ended "
-                  f"(`data/seed<N>/model_phase`: the `{ab.default}` preset's model phase, {took or 'not timed'}), "
-                  "as their model phase is the same to the bit (`model_phase_key`): their Cell time leaves it "
-                  "out, the total counts it once.", ""]  # fmt: skip
+        lines += [f"{adopted} of the {len(walls)} finished cells began their training where their seed's shared "
+                  f"model phase ended (`data/seed<N>/model_phase`: the `{ab.default}` preset's model phase, "
+                  f"{took or 'not timed'}), as their model phase is the same to the bit (`model_phase_key`): their "
+                  "Cell time leaves it out, the total counts it once.", ""]  # fmt: skip
     if left := len(found) - len(walls):
         at = ""
         if walls:

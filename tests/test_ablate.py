@@ -174,7 +174,7 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
     assert (
         "Protocol `round0`" in md and "scaled by 0.25" in md and "| default − Discount 0.9 | 2/2 | 15 / 15 / 5 |" in md
     )
-    assert "4 cells began their training where their seed's shared model phase ended" in md
+    assert "4 of the 4 finished cells began their training where their seed's shared model phase ended" in md
     # The departure's worth: what removing it cost each seed, against its spread across the seeds.
     cost, spread = difference(rates["default-agent.gamma"], rates["default"])
     line = f"| default − Discount 0.9 | default preset | 2 | {cost:+.0f} ± {spread:.0f} | {reading(cost, spread)} |"
