@@ -714,6 +714,24 @@ def verdicts(ab: Ablation, found: list[Cell]) -> list[dict]:
     return rows
 
 
+def in_one_line(read: list[dict]) -> str:
+    """The verdicts' reading in a line: which variants help or hurt beyond the spread, on success and on the
+    final position, and how many could not be read yet."""
+    unread = sum(r["seeds"] < 2 for r in read)
+    parts = []
+    for key, measure, unit in (("success", "success", "points"), ("error", "the final position", "cm")):
+        found = {}
+        for word in ("helps", "hurts"):
+            hits = [r for r in read if r[f"{key}_reading"] == word]
+            d = 0 if key == "success" else 2
+            found[word] = "; ".join(f"{r['variant']} ({r[f'{key}_benefit']:+.{d}f} ± {r[f'{key}_spread']:.{d}f} "
+                                    f"{unit})" for r in hits) or "none"  # fmt: skip
+        within = sum(r[f"{key}_reading"] == "within the spread" for r in read)
+        parts.append(f"on {measure}, helps: {found['helps']}, hurts: {found['hurts']}, {within} within the spread")
+    one = f" ({unread} on one seed: not read)" if unread else ""
+    return f"In one line, over the {len(read)} variants with seeds done in both rows{one}: " + "; ".join(parts) + "."
+
+
 def table_rows(ab: Ablation, found: list[Cell], collections: dict[int, Row]) -> list[dict]:
     """One row per variant: mean ± sd across its finished seeds of each group's figures, and its compute."""
     shared_s = {s: Stages(r.out / "stages.json").done.get("collect_pid", 0.0) for s, r in collections.items()}
@@ -851,6 +869,7 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
                       else "–" for k, d in (("success", 0), ("error", 2))]  # fmt: skip
             lines.append(f"| {md_cell(r['variant'])} | {r['against']} preset | {r['seeds']} | {cells_[0]} | "
                          f"{r['success_reading']} | {cells_[1]} | {r['error_reading']} |")  # fmt: skip
+        lines += ["", in_one_line(read)]
     table = out / "table.md"
     atomic_write(table, lambda fh: fh.write(("\n".join(lines) + "\n").encode()))
     return table

@@ -32,6 +32,7 @@ from harness.ablate import (
     cells,
     departures,
     difference,
+    in_one_line,
     load_ablation,
     reading,
     resolved,
@@ -179,6 +180,29 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
     cost, spread = difference(rates["default-agent.gamma"], rates["default"])
     line = f"| default − Discount 0.9 | default preset | 2 | {cost:+.0f} ± {spread:.0f} | {reading(cost, spread)} |"
     assert "## What each departure is worth" in md and line in md
+    assert md.rstrip().splitlines()[-1].startswith("In one line, over the 1 variants with seeds done in both rows")
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(1, 3), st.floats(-50, 50), st.floats(0, 30), st.floats(-5, 5),
+                          st.floats(0, 3)), min_size=1, max_size=8))  # fmt: skip
+def test_the_line_reading_names_every_variant_that_helps_or_hurts_and_counts_the_rest(rows):
+    read = []
+    for i, (seeds, success, s_spread, error, e_spread) in enumerate(rows):
+        r = {"variant": f"v{i}", "seeds": seeds}
+        for key, d, sp in (("success", success, s_spread), ("error", error, e_spread)):
+            r |= {f"{key}_benefit": d, f"{key}_spread": sp}
+            r[f"{key}_reading"] = reading(d, sp) if seeds > 1 else "one seed: no reading"
+        read.append(r)
+    line = in_one_line(read)
+    on_success, on_position = line.split("; on the final position, ")
+    for part, key in ((on_success, "success"), (on_position, "error")):
+        for r in read:
+            named = re.search(rf"\b{r['variant']} \(", part) is not None
+            assert named == (r[f"{key}_reading"] in ("helps", "hurts")), (r, part)
+        within = sum(r[f"{key}_reading"] == "within the spread" for r in read)
+        assert f"{within} within the spread" in part
+    assert (f"({sum(r['seeds'] == 1 for r in read)} on one seed" in line) == any(r["seeds"] == 1 for r in read)
 
 
 @settings(max_examples=300, deadline=None)
