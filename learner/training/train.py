@@ -128,6 +128,11 @@ def agent_start_digest(cfg: TrainConfig) -> str:
     return hashlib.sha256(b"".join(values)).hexdigest()
 
 
+def write_log(path: Path, lines: list[dict]) -> None:
+    """A training log in whole, one JSON line per record, by a rename (a kill leaves the old one)."""
+    atomic_write(path, lambda fh: fh.write("".join(json.dumps(x) + "\n" for x in lines).encode()))
+
+
 def adopt_model_phase(cfg: TrainConfig, shared: str | Path, out_dir: str | Path) -> None:
     """Begin run `cfg` in out_dir where another run's model phase ended (shared/checkpoint.pt at the end of its
     model phase, with the same `model_phase_key`): its model, model optimiser and random streams, with the
@@ -140,7 +145,7 @@ def adopt_model_phase(cfg: TrainConfig, shared: str | Path, out_dir: str | Path)
     ckpt = torch.load(shared / "checkpoint.pt", map_location="cpu", weights_only=True)
     if model_phase_key(cfg) is None or ckpt.get("model_phase_key") != model_phase_key(cfg):
         raise ValueError(f"{shared} trained another model phase than this config's: it cannot be adopted")
-    if ckpt.get("agent_start", agent_start_digest(cfg)) != agent_start_digest(cfg):  # older checkpoints lack it
+    if ckpt.get("agent_start", digest := agent_start_digest(cfg)) != digest:  # older checkpoints lack it
         raise ValueError(f"{shared}: its policy and critic began otherwise than this config's: it cannot be adopted")
     if ckpt["iteration"] != cfg.iterations or ckpt["opt_policy"]["state"] or ckpt["opt_value"]["state"]:
         raise ValueError(f"{shared} is at iteration {ckpt['iteration']}, not the end of its model phase, "
@@ -153,7 +158,7 @@ def adopt_model_phase(cfg: TrainConfig, shared: str | Path, out_dir: str | Path)
     first = lines[0] | {"config": dataclasses.asdict(cfg), "model_phase_from": os.path.relpath(shared, out_dir)}
     log = [first, *(x for x in lines[1:] if x["iteration"] <= cfg.iterations)]
     out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write(out_dir / "train_log.jsonl", lambda fh: fh.write("".join(json.dumps(x) + "\n" for x in log).encode()))
+    write_log(out_dir / "train_log.jsonl", log)
     agent = {"policy": policy, "value": value, "target": copy.deepcopy(value), "opt_policy": opt_policy,
              "opt_value": opt_value}  # fmt: skip
     kept = ("iteration", "model_iterations", "model_phase_key", "agent_start", "torch_rng", "numpy_rng", "model",
@@ -329,8 +334,8 @@ def train(
         kept_lines = [x for x in map(json.loads, log_path.read_text().splitlines()) if x["iteration"] <= start]
         if start < total:  # what code trains on from here, which may not be the code that began the run
             kept_lines.append({"iteration": start, "resumed_at": code_version()})
-        atomic_write(log_path, lambda fh: fh.write("".join(json.dumps(x) + "\n" for x in kept_lines).encode()))
-        figures = [x for x in kept_lines[1:] if not x.keys() & {"resumed_at", "model_phase_from"}]
+        write_log(log_path, kept_lines)
+        figures = [x for x in kept_lines[1:] if "resumed_at" not in x]
         metrics = {k: v for k, v in figures[-1].items() if k != "iteration"} if figures else {}
     bar = tqdm(range(start, total), desc="train", unit="it", disable=not progress, initial=start, total=total)
     pool: dict[str, torch.Tensor] | None = None
