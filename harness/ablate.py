@@ -719,11 +719,10 @@ def in_one_line(read: list[dict]) -> str:
     final position, and how many could not be read yet."""
     unread = sum(r["seeds"] < 2 for r in read)
     parts = []
-    for key, measure, unit in (("success", "success", "points"), ("error", "the final position", "cm")):
+    for key, measure, unit, d in (("success", "success", "points", 0), ("error", "the final position", "cm", 2)):
         found = {}
         for word in ("helps", "hurts"):
             hits = [r for r in read if r[f"{key}_reading"] == word]
-            d = 0 if key == "success" else 2
             found[word] = "; ".join(f"{r['variant']} ({r[f'{key}_benefit']:+.{d}f} ± {r[f'{key}_spread']:.{d}f} "
                                     f"{unit})" for r in hits) or "none"  # fmt: skip
         within = sum(r[f"{key}_reading"] == "within the spread" for r in read)
