@@ -22,12 +22,14 @@ A cell is done once its OUT/cells/<variant>/seed<N>/cell.json is written (its re
 times); a rerun skips done cells and resumes the others stage by stage. OUT/table.md and OUT/table.csv hold
 mean +- sd across the seeds of success, time to success, final position error and wall hits per evaluation
 group, with the protocol, the iteration counts and the compute stated. OUT/.gitignore keeps checkpoints,
-episodes and stage logs out of a commit of the folder, so a committed folder given as --out resumes it.
+episodes and stage logs out of a commit of the folder, so a committed folder given as --out resumes it;
+--export DIR copies what such a commit keeps into DIR after each finished cell.
 """
 
 from __future__ import annotations
 
 import csv
+import fnmatch
 import io
 import json
 import math
@@ -37,6 +39,7 @@ import shlex
 import statistics
 import time
 from argparse import Namespace
+from collections.abc import Callable
 from contextlib import redirect_stderr, redirect_stdout
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -550,12 +553,14 @@ def _options(stage: Stage | Step, name: str) -> dict:
     return {"num_cpus": stage.cpus, "num_gpus": stage.gpus, "name": name}
 
 
-def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None, cores: int, done: int) -> dict:
+def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None, cores: int, done: int,
+              finished: Callable[[], Any] = lambda: None) -> dict:  # fmt: skip
     """The cells on Ray: each stage a task that takes the results of those it reads as arguments, so Ray starts
     it once they are done; each cell's flights after its last stage. As many cells at a time as the cluster has
     CPUs, first those a stopped run left trained and not flown (minutes each), then the rest in the file's
     order: a cell's flights then go before later cells' trainings, so that a stopped run leaves finished cells
-    rather than many trained ones not yet flown. Returns the failures, by cell."""
+    rather than many trained ones not yet flown. `finished()` after each cell done. Returns the failures, by
+    cell."""
     connect(address or os.environ.get("RAY_ADDRESS"), cores)
     import ray
 
@@ -615,28 +620,76 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
                     continue
                 tqdm.write(f"{where}: done ({body['wall_s'] / 60:.1f} min)")
                 bar.update(1)
+                finished()
     return failed
 
 
-def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool = False) -> Path:
+def _kept(name: str) -> bool:
+    """Whether GITIGNORE lets a file of this name into a commit."""
+    return any(fnmatch.fnmatchcase(name, k[1:]) for k in GITIGNORE.splitlines() if k.startswith("!") and k != "!*/")
+
+
+def export(out: Path, dest: Path) -> int:
+    """Copy into `dest` what a commit of `out` keeps (GITIGNORE), of the finished cells only (those with a
+    cell.json: a running cell's logs change), each file written whole and renamed, and only where it differs:
+    a folder in a checkout that a long run can be committed from at any time. Returns how many were copied."""
+    copied = 0
+    for root, dirs, names in os.walk(out):  # links (a round0 cell's data/) are not followed
+        here = Path(root)
+        rel = here.relative_to(out)
+        if (
+            rel.parts[:1] == ("cells",)
+            and len(rel.parts) >= 3
+            and not (out / Path(*rel.parts[:3]) / "cell.json").exists()
+        ):
+            dirs.clear()
+            continue
+        for name in names:
+            if not _kept(name) or name == ".gitignore" or (here / name).is_symlink():  # today's, below
+                continue
+            body, target = (here / name).read_bytes(), dest / rel / name
+            if not target.is_file() or target.read_bytes() != body:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                atomic_write(target, lambda fh, body=body: fh.write(body))
+                copied += 1
+    atomic_write(dest / ".gitignore", lambda fh: fh.write(GITIGNORE.encode()))
+    return copied
+
+
+def _check_export(out: Path, dest: Path | None) -> None:
+    if dest is not None and (dest.resolve() == out.resolve() or out.resolve() in dest.resolve().parents):
+        raise ValueError(f"--export {dest}: must be a folder outside the ablation's folder {out}")
+
+
+def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool = False,
+        export_to: Path | None = None) -> Path:  # fmt: skip
     """The ablation of file `path` into folder `out` on Ray (a local Ray of `cores` CPUs without an address):
     the cells not yet done, then the table, also when the run is interrupted; returns the table's path.
     `table_only`: the table of the cells done so far, running nothing. Both bring the folder's .gitignore up to
-    date, so that a folder made by older code commits what today's table reads."""
+    date, so that a folder made by older code commits what today's table reads. `export_to`: after each
+    finished cell, the table is rewritten and the folder's committable records are copied there (`export`)."""
     ab = load_ablation(path)
     check_out_dir(out)
+    _check_export(out, export_to)
     found, collections, moot = cells(ab, path, out, cores)
     atomic_write(out / ".gitignore", lambda fh: fh.write(GITIGNORE.encode()))
+
+    def tabled() -> Path:
+        table = write_table(out, ab, path, found, collections, moot)
+        if export_to is not None:
+            tqdm.write(f"exported {export(out, export_to)} changed file(s) to {export_to}")
+        return table
+
     if table_only:
-        return write_table(out, ab, path, found, collections, moot)
+        return tabled()
     atomic_write(out / "ablation.toml", lambda fh: fh.write(path.read_bytes()))
     todo = [c for c in found if not c.record.exists()]
     started = time.perf_counter()
     try:
-        failed = run_cells(todo, collections, address, cores, len(found) - len(todo)) if todo else {}
+        failed = run_cells(todo, collections, address, cores, len(found) - len(todo), tabled) if todo else {}
     finally:  # an interrupted run keeps its compute and the table of the cells it finished
         _record_run(out, path, address, cores, time.perf_counter() - started)
-        table = write_table(out, ab, path, found, collections, moot)
+        table = tabled()
     if failed:
         raise ValueError(f"{len(failed)} cell(s) failed, logs in {out}/cells/<variant>/seed<N>/logs/: "
                          + "; ".join(f"{k}: {v}" for k, v in failed.items()))  # fmt: skip

@@ -114,7 +114,7 @@ def flights(path: Path) -> list[tuple]:
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ablate") / "smoke"
-    run = ablate(str(SMOKE), "--cpus", "2", "--out", str(out))
+    run = ablate(str(SMOKE), "--cpus", "2", "--out", str(out), "--export", str(out.parent / "export"))
     assert run.returncode == 0, run.stderr[-3000:]
     assert "running default/seed0, default/seed1" in run.stderr  # the progress bar names the cells running
     return out
@@ -241,6 +241,41 @@ def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smok
     assert json.loads((copy / "ablation.json").read_text())["runs"] == runs  # no run recorded
     assert not (copy / "cells" / "default-agent.gamma" / "seed1").exists()  # and none started
     assert (copy / ".gitignore").read_text() == GITIGNORE
+
+
+def committed(folder: Path) -> dict[str, bytes]:
+    """What `git add` of the folder takes (its .gitignore), each file's bytes by its path."""
+    if not (folder / ".git").exists():
+        subprocess.run(["git", "init", "-q", str(folder)], check=True)
+    added = subprocess.run(["git", "-C", str(folder), "add", "--dry-run", "."], capture_output=True, text=True,
+                           check=True).stdout  # fmt: skip
+    names = [line.split("'")[1] for line in added.splitlines()]
+    return {n: (folder / n).read_bytes() for n in names if n != ".gitignore"}
+
+
+def test_export_holds_what_a_commit_keeps_of_the_finished_cells_and_copies_only_what_changed(smoke, tmp_path):
+    """The run's --export folder ends as a commit of its folder would; an export of a folder with a cell still
+    running leaves that cell out; a second export copies nothing; the export remakes the same table."""
+    ran = smoke.parent / "export"
+    copy = tmp_path / "smoke"
+    shutil.copytree(smoke, copy, symlinks=True)
+    assert committed(ran) == committed(copy)  # the run's own export, after its last cell
+    running = copy / "cells" / "default-agent.gamma" / "seed1"
+    (running / "cell.json").unlink()  # a cell still flying: its training log is there, its record not yet
+    dest = tmp_path / "docs" / "smoke"
+    run = ablate(str(SMOKE), "--table-only", "--out", str(copy), "--export", str(dest))
+    assert run.returncode == 0, run.stderr[-2000:]
+    got = committed(dest)
+    assert got == {k: v for k, v in committed(copy).items() if not k.startswith("cells/default-agent.gamma/seed1")}
+    assert f"exported {len(got)} changed file(s)" in run.stdout
+    assert "| default − Discount 0.9 | 1/2 |" in got["table.md"].decode()
+    again = ablate(str(SMOKE), "--table-only", "--out", str(copy), "--export", str(dest))
+    assert "exported 0 changed file(s)" in again.stdout
+    remade = ablate(str(SMOKE), "--table-only", "--out", str(dest))
+    assert remade.returncode == 0 and (dest / "table.md").read_bytes() == got["table.md"]
+    inside = ablate(str(SMOKE), "--table-only", "--out", str(copy), "--export", str(copy / "docs"))
+    assert inside.returncode != 0 and "must be a folder outside the ablation's folder" in inside.stderr
+    assert not (copy / "docs").exists()
 
 
 @pytest.mark.parametrize("table", sorted(ROOT.glob("docs/experiments/ablation/*/table.md")) or [None])
