@@ -51,7 +51,7 @@ from harness.commands.evaluate import check_out_dir
 from harness.pipeline import VARIANTS, Row, Stage, Stages, chosen_round, schedule, stages
 from harness.processes import connect
 from harness.report import CONFIG_NAMES, SETTING_TITLES
-from harness.results import mean_std, read_flights
+from harness.results import MOOT, PENDING, mean_std, read_flights
 from harness.sweep import IN_CLUSTER, read_toml, run_stage
 from learner.onboard.recorder import code_version
 from learner.onboard.streams import CONFIGS
@@ -80,6 +80,7 @@ GITIGNORE = """# flyhil ablate: commit the table and the cells' records; the res
 !ablation.json
 !table.md
 !table.csv
+!worth.csv
 !cell.json
 !flights_*.csv
 !train_log.jsonl
@@ -755,7 +756,8 @@ def verdicts(ab: Ablation, found: list[Cell]) -> list[dict]:
         if not seeds:
             continue
         sign = -1.0 if v.sign == "-" else 1.0  # removing D: its benefit is what the variant lost
-        row = {"variant": v.label, "against": v.against, "seeds": len(seeds)}
+        row = {"variant": v.label, "name": v.name, "departure": v.departure or "", "direction": v.sign,
+               "against": v.against, "seeds": len(seeds)}  # fmt: skip
         for key, better in (("success", 1.0), ("error", -1.0)):
             d, spread = difference(
                 [per_seed[v.against, s][key] for s in seeds], [per_seed[v.name, s][key] for s in seeds]
@@ -823,9 +825,30 @@ def md_cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
+WORTH = ("name", "variant", "departure", "direction", "against", "seeds", "success_benefit", "success_spread",
+         "success_reading", "error_benefit", "error_spread", "error_reading")  # fmt: skip
+
+
+def write_worth(out: Path, read: list[dict], found: list[Cell], moot: list[Variant]) -> None:
+    """OUT/worth.csv: each variant's benefit and reading (`verdicts`), then those with no seed done in both rows
+    and the moot ones, for a reader of many ablations (`flyhil results`: RESULTS.md and the departures table's
+    measured column)."""
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=WORTH, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(read)
+    done = {r["name"] for r in read}
+    pending = [v for v in {c.variant.name: c.variant for c in found}.values() if v.against and v.name not in done]
+    for v, word in [(v, PENDING) for v in pending] + [(v, MOOT) for v in moot]:
+        writer.writerow({"name": v.name, "variant": v.label, "departure": v.departure or "", "direction": v.sign,
+                         "against": v.against, "seeds": 0, "success_reading": word, "error_reading": word})  # fmt: skip
+    atomic_write(out / "worth.csv", lambda fh: fh.write(text.getvalue().encode()))
+
+
 def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collections: dict[int, Row],
                 moot: list[Variant]) -> Path:  # fmt: skip
-    """OUT/table.csv and OUT/table.md: the rows finished so far (a row says how many of its seeds are done)."""
+    """OUT/table.csv, OUT/table.md and OUT/worth.csv: the rows finished so far (a row says how many of its seeds
+    are done), and what each departure is worth."""
     rows = table_rows(ab, found, collections)
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=list(rows[0]))
@@ -907,7 +930,9 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
     if moot:
         lines += ["", "Not run under `round0` (they change nothing before round 1): "
                   + "; ".join(v.label for v in moot) + "."]  # fmt: skip
-    if read := verdicts(ab, found):
+    read = verdicts(ab, found)
+    write_worth(out, read, found, moot)
+    if read:
         lines += ["", "## What each departure is worth", "",
                   "Over all of the table's flights, each seed's figures beside its base row's with the same seed: "
                   "the benefit of the departure (for `default − D`, what removing it cost; for `paper + D`, what "

@@ -59,6 +59,11 @@ MODES = ("lockstep", "realtime")  # row.json's "mode"; a row without one is lock
 TIMING = "timing.json"  # a real-time row's per-flight wall-clock figures, as `flyhil evaluate --realtime` wrote them
 SWEEPS = Path("results") / "sweeps"  # `flyhil results add-sweep`: a sweep's flights per seed, and its sweep.json
 REALTIME_NOTE = "docs/experiments/realtime.md"  # the reading of the real-time rows, linked from RESULTS.md
+ABLATIONS = Path("docs") / "experiments" / "ablation"  # a committed `flyhil ablate` folder each (--export)
+LEARNER_DOC = Path("docs") / "learner.md"  # its departures table's MEASURED column is written from ABLATIONS
+MEASURED = "measured benefit"
+MOOT = "not run: acts from round 1"  # worth.csv's reading of a variant that the round0 protocol does not run
+PENDING = "not yet run"  # worth.csv's reading of a variant with no seed done in both rows
 
 
 @dataclass(frozen=True)
@@ -422,6 +427,7 @@ def render_results(rows: list[Row], root: Path) -> str:
         lines += [*_table(group, names, setting), ""]
         lines += _odd(group)
     lines += render_sweeps(root, names)
+    lines += render_ablations(root, names)
     lines += render_realtime(rows, names, root)
     lines += render_firmware(root)
     lines += [
@@ -617,6 +623,124 @@ def render_sweeps(root: Path, names: _Names) -> list[str]:
     return lines
 
 
+@dataclass(frozen=True)
+class Ablation:
+    """A committed ablation folder: its file's row and protocol, how many cells are done, each variant's worth."""
+
+    folder: Path
+    config: str
+    yaw: str
+    protocol: str
+    seeds: tuple[int, ...]
+    done: int
+    cells: int
+    worth: tuple[dict, ...]  # worth.csv's rows (harness/ablate.py, write_worth)
+
+
+def load_ablations(root: Path) -> list[Ablation]:
+    """Every committed ablation that has its worth.csv, in the folders' order."""
+    import tomllib
+
+    found = []
+    for worth in sorted((root / ABLATIONS).glob("*/worth.csv")):
+        folder = worth.parent
+        spec = tomllib.loads((folder / "ablation.toml").read_text(encoding="utf-8"))
+        with (folder / "table.csv").open(newline="", encoding="utf-8") as fh:
+            seeds = [r["seeds"].split("/") for r in csv.DictReader(fh)]
+        with worth.open(newline="", encoding="utf-8") as fh:
+            rows = tuple(csv.DictReader(fh))
+        found.append(Ablation(folder, spec["config"], spec.get("yaw", "off"), spec.get("protocol", "round0"),
+                              tuple(spec["seeds"]), sum(int(d) for d, _ in seeds), sum(int(n) for _, n in seeds),
+                              rows))  # fmt: skip
+    return found
+
+
+def _worth(r: dict, key: str) -> str:
+    """'+30 ± 19 points (helps)': one measure of a worth.csv row."""
+    if r[f"{key}_reading"] in (MOOT, PENDING):
+        return r[f"{key}_reading"]
+    benefit, spread = float(r[f"{key}_benefit"]), float(r[f"{key}_spread"])
+    if not math.isfinite(benefit):
+        return "–"
+    d, unit = (0, "points") if key == "success" else (2, "cm")
+    return f"{benefit:+.{d}f} ± {spread:.{d}f} {unit} ({r[f'{key}_reading']})"
+
+
+def _direction(r: dict) -> str:
+    return {"-": "removed", "+": "added"}.get(r["direction"], "")
+
+
+def render_ablations(root: Path, names: _Names) -> list[str]:
+    """What each departure from the paper is worth, from each committed ablation (`flyhil ablate`): its benefit
+    in success and in final position error, beside the spread across training seeds."""
+    found = load_ablations(root)
+    if not found:
+        return []
+    lines = ["## Which departures from the paper matter: `flyhil ablate`", "",
+             "Each ablation trains a base preset with one departure of docs/learner.md's table removed (from the "
+             "`default` preset) or added (to the `paper` preset), with each of its training seeds, and flies each "
+             "controller by its policy alone (no goal trim, no measured position). A departure's benefit is the "
+             "difference of the seed means, positive where the departure is better (success in points, final "
+             "position error in cm), read against the spread across seeds, sqrt(sd_base² + sd_variant²): helps or "
+             "hurts beyond it, or within it. Each folder's `table.md` has every figure, the protocol and the "
+             "compute.", ""]  # fmt: skip
+    for ab in found:
+        where = ab.folder.relative_to(root).as_posix()
+        lines += [f"### {names.config(ab.config)}, {SETTING_NAMES.get(f'yaw_{ab.yaw}', ab.yaw).lower()}", "",
+                  f"[`{where}/table.md`]({where}/table.md): protocol `{ab.protocol}`, training seeds "
+                  f"{', '.join(map(str, ab.seeds))}; {ab.done} of {ab.cells} cells done.", "",
+                  "| variant | against | seeds | success | final position error |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+        for r in ab.worth:
+            lines.append(f"| {r['variant'].replace('|', chr(92) + '|')} | {r['against']} | {r['seeds']} "
+                         f"| {_worth(r, 'success')} | {_worth(r, 'error')} |")  # fmt: skip
+        lines.append("")
+    return lines
+
+
+def measured_cell(departure: str, found: list[Ablation], names: _Names) -> str:
+    """The departures table's MEASURED cell of a row: its benefit in each committed ablation that varied it."""
+    parts = []
+    for ab in found:
+        for r in ab.worth:
+            if r["departure"] != departure:
+                continue
+            n, what = int(r["seeds"]), f"{names.config(ab.config)} {_direction(r)}"
+            if r["success_reading"] in (MOOT, PENDING):
+                parts.append(f"{what}: {r['success_reading']}")
+            else:
+                parts.append(f"{what}, {n} seed{'s' * (n != 1)}: success {_worth(r, 'success')}, position "
+                             f"{_worth(r, 'error')}")  # fmt: skip
+    return "; ".join(parts) or "not ablated"
+
+
+FLIGHT_TIME = "a flight-time option: the ablations fly the policy alone"
+
+
+def learner_doc(root: Path, found: list[Ablation]) -> str | None:
+    """docs/learner.md with its departures table's MEASURED column written from the committed ablations (None
+    where the file or the column is missing)."""
+    path = root / LEARNER_DOC
+    if not path.is_file():
+        return None
+    names, section, column, written, out = _Names(), False, None, False, []
+    for line in path.read_text(encoding="utf-8").split("\n"):
+        cells = re.split(r"(?<!\\)\|", line)  # a cell may hold an escaped |
+        if line.startswith("## "):
+            section, column = line == "## Departures from the paper", None
+        elif section and line.startswith("| departure "):
+            heads = [c.strip() for c in cells]
+            column = heads.index(MEASURED) if MEASURED in heads else None
+            written |= column is not None
+        elif section and column and line.startswith("| "):
+            keys = re.findall(r"`([\w.]+)`", cells[-2])
+            text = measured_cell(cells[1].strip().replace("\\|", "|"), found, names) if keys else FLIGHT_TIME
+            cells[column] = f" {text.replace('|', chr(92) + '|')} "
+            line = "|".join(cells)
+        out.append(line)
+    return "\n".join(out) if written else None
+
+
 SITL_PAIRS = "docs/experiments/sitl/pairs.csv"  # written by docs/experiments/sitl_pairs.py
 
 
@@ -703,7 +827,8 @@ def readme_with_block(text: str, block: str) -> str | None:
 
 
 def generate(root: Path = ROOT) -> dict[Path, str]:
-    """What `flyhil results` writes: {path: text}, RESULTS.md and, where it has the markers, README.md."""
+    """What `flyhil results` writes: {path: text}, RESULTS.md, README.md where it has the markers, and
+    docs/learner.md's measured column where it has one."""
     rows = load_rows(root)
     out = {root / RESULTS_MD: render_results(rows, root)}
     readme = root / README
@@ -711,6 +836,8 @@ def generate(root: Path = ROOT) -> dict[Path, str]:
         new = readme_with_block(readme.read_text(encoding="utf-8"), render_readme_block(rows, root))
         if new is not None:
             out[readme] = new
+    if (doc := learner_doc(root, load_ablations(root))) is not None:
+        out[root / LEARNER_DOC] = doc
     return out
 
 

@@ -181,6 +181,16 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
     line = f"| default − Discount 0.9 | default preset | 2 | {cost:+.0f} ± {spread:.0f} | {reading(cost, spread)} |"
     assert "## What each departure is worth" in md and line in md
     assert md.rstrip().splitlines()[-1].startswith("In one line, over the 1 variants with seeds done in both rows")
+    with (smoke / "worth.csv").open(newline="") as fh:  # the same, for `flyhil results` to read
+        (worth,) = csv.DictReader(fh)
+    assert (worth["name"], worth["departure"], worth["direction"], worth["against"], worth["seeds"]) == (
+        "default-agent.gamma",
+        "Discount 0.9",
+        "-",
+        "default",
+        "2",
+    )
+    assert float(worth["success_benefit"]) == pytest.approx(cost) and worth["success_reading"] == reading(cost, spread)
 
 
 @settings(max_examples=200, deadline=None)
@@ -299,7 +309,7 @@ def test_a_commit_of_the_ablation_folder_keeps_the_records_and_no_checkpoints_or
     added = subprocess.run(["git", "-C", str(repo), "add", "--dry-run", "."], capture_output=True, text=True,
                            check=True).stdout  # fmt: skip
     names = {Path(line.split("'")[1]).name for line in added.splitlines()}
-    assert names == {".gitignore", "ablation.toml", "ablation.json", "table.md", "table.csv", "cell.json",
+    assert names == {".gitignore", "ablation.toml", "ablation.json", "table.md", "table.csv", "worth.csv", "cell.json",
                      "flights_smoke-pair.csv", "train_log.jsonl", "stages.json"}  # fmt: skip
     # A clone of the commit remakes the same table, the shared collections' and model phases' times included.
     git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]

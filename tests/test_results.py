@@ -533,3 +533,85 @@ def test_add_a_real_realtime_evaluation(tmp_path):
     wall = results.render_wall_clock([row])
     jitter, rtt = wall[2].split(" | ")[1], wall[2].split(" | ")[5]
     assert jitter != "–" and rtt != "–" and float(rtt.split(" / ")[0]) > 0
+
+
+# The committed ablations (`flyhil ablate`, docs/experiments/ablation/*/worth.csv): RESULTS.md's section and the
+# departures table's measured column in docs/learner.md.
+
+
+def test_the_departures_tables_measured_column_is_current():
+    doc = ROOT / results.LEARNER_DOC
+    assert doc in results.generate(ROOT), "docs/learner.md's departures table has lost its measured column"
+    assert doc not in results.stale(ROOT), "docs/learner.md is stale: run `flyhil results` and commit it"
+
+
+DOC = """# x
+
+## Departures from the paper
+
+| departure | why | measured benefit | keys |
+|---|---|---|---|
+| A reward p(r \\| z) | because | old | `vld.a` |
+| Not varied | because | old | `vld.b` |
+| Acts later | because | old | `warm` |
+| A flight option | because | old | |
+
+## Another table
+
+| departure | measured benefit | keys |
+|---|---|---|
+| A reward p(r \\| z) | kept | `vld.a` |
+"""
+
+
+def _ablation(root: Path, name: str, rows: list[dict]) -> None:
+    folder = root / results.ABLATIONS / name
+    folder.mkdir(parents=True)
+    (folder / "ablation.toml").write_text(f'config = "{name}"\nseeds = [0, 1, 2]\nprotocol = "round0"\n')
+    (folder / "table.csv").write_text("variant,seeds\ndefault,3/3\nx,2/3\n")
+    with (folder / "worth.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+finite = st.floats(-100, 100, allow_nan=False)
+
+
+@given(benefit=finite, spread=st.floats(0, 50), error=finite, seeds=st.integers(1, 3),
+       word=st.sampled_from(["helps", "hurts", "within the spread"]))  # fmt: skip
+def test_the_measured_column_quotes_each_ablations_worth_and_nothing_else_changes(benefit, spread, error, seeds, word):
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        (root / "docs").mkdir()
+        (root / results.LEARNER_DOC).write_text(DOC)
+        base = {"name": "v", "variant": "default − A reward p(r | z)", "departure": "A reward p(r | z)",
+                "direction": "-", "against": "default", "seeds": seeds, "success_benefit": benefit,
+                "success_spread": spread, "success_reading": word, "error_benefit": error, "error_spread": 1.5,
+                "error_reading": "within the spread"}  # fmt: skip
+        moot = base | {"name": "w", "departure": "Acts later", "seeds": 0, "success_reading": results.MOOT,
+                       "error_reading": results.MOOT}  # fmt: skip
+        _ablation(root, "lidarvel", [base, moot])
+        _ablation(root, "mocapvel", [base | {"direction": "+", "against": "paper", "seeds": 3}])
+        text = results.generate(root)[root / results.LEARNER_DOC]
+        lines = text.splitlines()
+        row = next(line for line in lines if line.startswith("| A reward"))
+        cell = row.split(" | ")[2]
+        s = "s" if seeds != 1 else ""
+        worth = (f"success {benefit:+.0f} ± {spread:.0f} points ({word}), position {error:+.2f} ± 1.50 cm (within "
+                 "the spread)")  # fmt: skip
+        assert cell == f"LiDARVel removed, {seeds} seed{s}: {worth}; MocapVel added, 3 seeds: {worth}"
+        assert "| Not varied | because | not ablated | `vld.b` |" in lines
+        assert f"| Acts later | because | LiDARVel removed: {results.MOOT} | `warm` |" in lines
+        assert f"| A flight option | because | {results.FLIGHT_TIME} | |" in lines
+        assert "| A reward p(r \\| z) | kept | `vld.a` |" in lines  # another section's table: left alone
+        changed = [(a, b) for a, b in zip(DOC.splitlines(), lines, strict=True) if a != b]
+        assert len(changed) == 4 and all(a.replace("| old |", "") != a for a, _ in changed)
+        md = results.generate(root)[root / results.RESULTS_MD]
+        assert "protocol `round0`, training seeds 0, 1, 2; 5 of 6 cells done." in md
+        assert (
+            f"| default − A reward p(r \\| z) | default | {seeds} | {benefit:+.0f} ± {spread:.0f} points ({word}) |"
+            in md
+        )
