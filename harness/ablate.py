@@ -51,7 +51,17 @@ from harness.commands.evaluate import check_out_dir
 from harness.pipeline import VARIANTS, Row, Stage, Stages, chosen_round, schedule, stages
 from harness.processes import connect
 from harness.report import CONFIG_NAMES, SETTING_TITLES
-from harness.results import MOOT, PENDING, mean_std, read_flights
+from harness.results import (
+    ABLATION_DEFAULTS,
+    MEASURES,
+    MOOT,
+    PENDING,
+    departure_rows,
+    md_cell,
+    mean_std,
+    read_flights,
+    worth_text,
+)
 from harness.sweep import IN_CLUSTER, read_toml, run_stage
 from learner.onboard.recorder import code_version
 from learner.onboard.streams import CONFIGS
@@ -99,18 +109,7 @@ class Departure:
 
 def departures(doc: Path = DOC) -> list[Departure]:
     """The departures table's rows that name config keys (the flight-time rows name none)."""
-    text = doc.read_text()
-    section = text[text.index("## Departures from the paper") :]
-    section = section[: section.index("\n## ", 4)]
-    found = []
-    for line in section.splitlines():
-        if not line.startswith("| ") or line.startswith("| departure"):
-            continue
-        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]
-        keys = tuple(re.findall(r"`([\w.]+)`", cells[-1]))
-        if keys:
-            found.append(Departure(cells[0].replace("\\|", "|"), keys))
-    return found
+    return [Departure(name, keys) for name, keys in departure_rows(doc.read_text()) if keys]
 
 
 @dataclass(frozen=True)
@@ -141,8 +140,8 @@ class Ablation:
     config: str
     seeds: tuple[int, ...]
     evaluations: dict[str, tuple[str, ...]]  # group name -> scenario files (e.g. nine, drawn)
-    yaw: str = "off"
-    protocol: str = "round0"
+    yaw: str = ABLATION_DEFAULTS["yaw"]
+    protocol: str = ABLATION_DEFAULTS["protocol"]
     paper: str = "paper"
     default: str = "default"
     directions: tuple[str, ...] = ("add", "remove")
@@ -166,6 +165,7 @@ class Variant:
     why: str | None = None  # why it carries other departures ([[needs]])
     against: str | None = None  # the variant it changes: its direction's base, or an explicit variant's base
     sign: str = ""  # "+": the departure added to the paper preset; "-": removed from the default one
+    carries: tuple[str, ...] = ()  # the departures it carries with it ([[needs]]), by their rows' names
 
 
 @dataclass(frozen=True)
@@ -345,7 +345,8 @@ def variants(ab: Ablation, where: Path, doc: Path = DOC) -> list[Variant]:
                 word = "+" if sign == "+" else "−"
                 label = f"{base} {word} {d.name}" + (f" (with {'; '.join(g.name for g in group[1:])})" if need else "")
                 found.append(Variant(f"{base}{sign}{d.keys[0]}", label, getattr(ab, base), _nested(overlay), d.name,
-                                     need.why if need else None, base, sign))  # fmt: skip
+                                     need.why if need else None, base, sign,
+                                     tuple(g.name for g in group[1:]) if need else ()))  # fmt: skip
     for v in ab.variants:
         found.append(Variant(v.name, v.label or f"{v.base} + {', '.join(v.set)}", getattr(ab, v.base),
                              parse_set(list(v.set)), against=v.base))  # fmt: skip
@@ -633,11 +634,11 @@ def _kept(name: str) -> bool:
 def export(out: Path, dest: Path) -> int:
     """Copy into `dest` what a commit of `out` keeps (GITIGNORE), of the finished cells only (those with a
     cell.json: a running cell's logs change), each file written whole and renamed, and only where it differs:
-    a folder in a checkout that a long run can be committed from at any time. Returns how many were copied."""
-    copied = 0
+    a folder in a checkout that a long run can be committed from at any time. The cells' records go first and
+    the table last, so that the table never counts a cell the folder lacks. Returns how many were copied."""
+    found = []
     for root, dirs, names in os.walk(out):  # links (a round0 cell's data/) are not followed
-        here = Path(root)
-        rel = here.relative_to(out)
+        rel = Path(root).relative_to(out)
         if (
             rel.parts[:1] == ("cells",)
             and len(rel.parts) >= 3
@@ -645,21 +646,25 @@ def export(out: Path, dest: Path) -> int:
         ):
             dirs.clear()
             continue
-        for name in names:
-            if not _kept(name) or name == ".gitignore" or (here / name).is_symlink():  # today's, below
-                continue
-            body, target = (here / name).read_bytes(), dest / rel / name
-            if not target.is_file() or target.read_bytes() != body:
-                target.parent.mkdir(parents=True, exist_ok=True)
-                atomic_write(target, lambda fh, body=body: fh.write(body))
-                copied += 1
-    atomic_write(dest / ".gitignore", lambda fh: fh.write(GITIGNORE.encode()))
+        found += [rel / n for n in names if _kept(n) and n != ".gitignore" and not (out / rel / n).is_symlink()]
+    copied = 0
+    for rel in sorted(found, key=lambda r: len(r.parts) == 1):  # the folder's own files (the table) last
+        body, target = (out / rel).read_bytes(), dest / rel
+        if not target.is_file() or target.read_bytes() != body:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(target, lambda fh, body=body: fh.write(body))
+            copied += 1
+    if not (dest / ".gitignore").is_file() or (dest / ".gitignore").read_text() != GITIGNORE:
+        atomic_write(dest / ".gitignore", lambda fh: fh.write(GITIGNORE.encode()))
     return copied
 
 
 def _check_export(out: Path, dest: Path | None) -> None:
-    if dest is not None and (dest.resolve() == out.resolve() or out.resolve() in dest.resolve().parents):
+    if dest is None:
+        return
+    if dest.resolve() == out.resolve() or out.resolve() in dest.resolve().parents:
         raise ValueError(f"--export {dest}: must be a folder outside the ablation's folder {out}")
+    check_out_dir(dest, "--export")
 
 
 def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool = False,
@@ -678,7 +683,10 @@ def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool
     def tabled() -> Path:
         table = write_table(out, ab, path, found, collections, moot)
         if export_to is not None:
-            tqdm.write(f"exported {export(out, export_to)} changed file(s) to {export_to}")
+            try:  # a full disk there must not stop the run: the run's own folder has it all
+                tqdm.write(f"exported {export(out, export_to)} changed file(s) to {export_to}")
+            except OSError as e:
+                tqdm.write(f"--export {export_to}: not exported ({e})")
         return table
 
     if table_only:
@@ -756,13 +764,13 @@ def verdicts(ab: Ablation, found: list[Cell]) -> list[dict]:
         if not seeds:
             continue
         sign = -1.0 if v.sign == "-" else 1.0  # removing D: its benefit is what the variant lost
-        row = {"variant": v.label, "name": v.name, "departure": v.departure or "", "direction": v.sign,
-               "against": v.against, "seeds": len(seeds)}  # fmt: skip
+        row = {"variant": v.label, "name": v.name, "departure": v.departure or "", "with": "; ".join(v.carries),
+               "direction": v.sign, "against": v.against, "seeds": len(seeds)}  # fmt: skip
         for key, better in (("success", 1.0), ("error", -1.0)):
             d, spread = difference(
                 [per_seed[v.against, s][key] for s in seeds], [per_seed[v.name, s][key] for s in seeds]
             )
-            row[f"{key}_benefit"], row[f"{key}_spread"] = sign * better * d + 0.0, spread  # + 0.0: no "-0"
+            row[f"{key}_benefit"], row[f"{key}_spread"] = sign * better * d, spread
             # One seed has no spread to read a difference against.
             row[f"{key}_reading"] = reading(sign * better * d, spread) if len(seeds) > 1 else "one seed: no reading"
         rows.append(row)
@@ -774,11 +782,11 @@ def in_one_line(read: list[dict]) -> str:
     final position, and how many could not be read yet."""
     unread = sum(r["seeds"] < 2 for r in read)
     parts = []
-    for key, measure, unit, d in (("success", "success", "points", 0), ("error", "the final position", "cm", 2)):
+    for key, measure, unit, d in MEASURES:
         found = {}
         for word in ("helps", "hurts"):
             hits = [r for r in read if r[f"{key}_reading"] == word]
-            found[word] = "; ".join(f"{r['variant']} ({r[f'{key}_benefit']:+.{d}f} ± {r[f'{key}_spread']:.{d}f} "
+            found[word] = "; ".join(f"{r['variant']} ({worth_text(r[f'{key}_benefit'], r[f'{key}_spread'], d)} "
                                     f"{unit})" for r in hits) or "none"  # fmt: skip
         within = sum(r[f"{key}_reading"] == "within the spread" for r in read)
         parts.append(f"on {measure}, helps: {found['helps']}, hurts: {found['hurts']}, {within} within the spread")
@@ -820,12 +828,7 @@ def table_rows(ab: Ablation, found: list[Cell], collections: dict[int, Row]) -> 
     return out
 
 
-def md_cell(text: str) -> str:
-    """Text for a Markdown table cell: a departure's name may hold a '|', as p(r | z, u) does."""
-    return text.replace("|", "\\|")
-
-
-WORTH = ("name", "variant", "departure", "direction", "against", "seeds", "success_benefit", "success_spread",
+WORTH = ("name", "variant", "departure", "with", "direction", "against", "seeds", "success_benefit", "success_spread",
          "success_reading", "error_benefit", "error_spread", "error_reading")  # fmt: skip
 
 
@@ -840,8 +843,9 @@ def write_worth(out: Path, read: list[dict], found: list[Cell], moot: list[Varia
     done = {r["name"] for r in read}
     pending = [v for v in {c.variant.name: c.variant for c in found}.values() if v.against and v.name not in done]
     for v, word in [(v, PENDING) for v in pending] + [(v, MOOT) for v in moot]:
-        writer.writerow({"name": v.name, "variant": v.label, "departure": v.departure or "", "direction": v.sign,
-                         "against": v.against, "seeds": 0, "success_reading": word, "error_reading": word})  # fmt: skip
+        writer.writerow({"name": v.name, "variant": v.label, "departure": v.departure or "",
+                         "with": "; ".join(v.carries), "direction": v.sign, "against": v.against, "seeds": 0,
+                         "success_reading": word, "error_reading": word})  # fmt: skip
     atomic_write(out / "worth.csv", lambda fh: fh.write(text.getvalue().encode()))
 
 
@@ -942,8 +946,8 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
                   "| Variant | Against | Seeds | Success [points] | Reading | Position [cm] | Reading |",
                   "|---|---|---|---|---|---|---|"]  # fmt: skip
         for r in read:
-            cells_ = [f"{r[f'{k}_benefit']:+.{d}f} ± {r[f'{k}_spread']:.{d}f}" if math.isfinite(r[f"{k}_benefit"])
-                      else "–" for k, d in (("success", 0), ("error", 2))]  # fmt: skip
+            cells_ = [worth_text(r[f"{k}_benefit"], r[f"{k}_spread"], d) if math.isfinite(r[f"{k}_benefit"])
+                      else "–" for k, _, _, d in MEASURES]  # fmt: skip
             lines.append(f"| {md_cell(r['variant'])} | {r['against']} preset | {r['seeds']} | {cells_[0]} | "
                          f"{r['success_reading']} | {cells_[1]} | {r['error_reading']} |")  # fmt: skip
         lines += ["", in_one_line(read)]

@@ -63,7 +63,12 @@ ABLATIONS = Path("docs") / "experiments" / "ablation"  # a committed `flyhil abl
 LEARNER_DOC = Path("docs") / "learner.md"  # its departures table's MEASURED column is written from ABLATIONS
 MEASURED = "measured benefit"
 MOOT = "not run: acts from round 1"  # worth.csv's reading of a variant that the round0 protocol does not run
-PENDING = "not yet run"  # worth.csv's reading of a variant with no seed done in both rows
+PENDING = "not yet run"  # worth.csv's reading of a variant with no seed done in both it and its base row
+DEPARTURES = "## Departures from the paper"  # the section of LEARNER_DOC that holds the departures table
+ABLATION_DEFAULTS = {"yaw": "off", "protocol": "round0"}  # an ablation file's keys that it may leave out
+DIRECTION_WORDS = {"-": "removed", "+": "added"}  # worth.csv's direction, as the measured column says it
+# The measures a departure's worth is read on: key, name, unit, decimals.
+MEASURES = (("success", "success", "points", 0), ("error", "the final position", "cm", 2))
 
 
 @dataclass(frozen=True)
@@ -289,12 +294,13 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _cell(text) -> str:
+def md_cell(text) -> str:
+    """Text for a Markdown table cell: a '|' escaped (p(r | z, u)), no line breaks."""
     return str(text).replace("|", "\\|").replace("\n", " ")
 
 
 def _code(text) -> str:
-    return f"`{_cell(text)}`" if text not in (None, "") else "–"
+    return f"`{md_cell(text)}`" if text not in (None, "") else "–"
 
 
 class _Names:
@@ -323,7 +329,7 @@ def _controller(row: Row) -> str:
 def _preset(row: Row) -> str:
     m = row.meta
     extra = m.get("preset_overrides")
-    return f"{m['preset']} + `{_cell(extra)}`" if extra else str(m["preset"])
+    return f"{m['preset']} + `{md_cell(extra)}`" if extra else str(m["preset"])
 
 
 def _trim(row: Row) -> str:
@@ -337,7 +343,7 @@ def _position(row: Row) -> str:
 
 
 def _scenario_title(scen: dict, root: Path) -> str:
-    made = f", drawn by `{_cell(scen['made_by'])}`" if scen.get("made_by") else ""
+    made = f", drawn by `{md_cell(scen['made_by'])}`" if scen.get("made_by") else ""
     path = root / scen["path"]
     changed = "" if not path.is_file() or sha256(path) == scen["sha256"] else "; the file has changed since"
     return f"`{scen['path']}` (sha256 {scen['sha256'][:12]}{made}{changed})"
@@ -623,8 +629,44 @@ def render_sweeps(root: Path, names: _Names) -> list[str]:
     return lines
 
 
+def worth_text(benefit: float, spread: float, decimals: int) -> str:
+    """'+30 ± 19': a benefit beside its spread, with no '-0' where it rounds to zero."""
+    return f"{benefit:+z.{decimals}f} ± {spread:.{decimals}f}"
+
+
+def split_row(line: str) -> list[str]:
+    """A Markdown table line's cells, the first and last empty; an escaped '|' stays in its cell."""
+    return re.split(r"(?<!\\)\|", line)
+
+
+def departures_table(lines: list[str]) -> tuple[int | None, list[int]]:
+    """Where LEARNER_DOC's departures table is: its header line's index and its rows' (None, [] without one)."""
+    section, head, rows = False, None, []
+    for i, line in enumerate(lines):
+        if line.startswith("## "):
+            section = line == DEPARTURES
+        elif head is None and section and line.startswith("| departure "):
+            head = i
+        elif head is not None and i > head + 1:  # past the separator
+            if not line.startswith("| "):
+                break
+            rows.append(i)
+    return head, rows
+
+
+def departure_rows(text: str) -> list[tuple[str, tuple[str, ...]]]:
+    """The departures table's rows: each one's name (its first column) and the config keys it names (its last;
+    none for a flight-time row)."""
+    lines = text.split("\n")
+    found = []
+    for i in departures_table(lines)[1]:
+        cells = split_row(lines[i])
+        found.append((cells[1].strip().replace("\\|", "|"), tuple(re.findall(r"`([\w.]+)`", cells[-2]))))
+    return found
+
+
 @dataclass(frozen=True)
-class Ablation:
+class CommittedAblation:
     """A committed ablation folder: its file's row and protocol, how many cells are done, each variant's worth."""
 
     folder: Path
@@ -636,22 +678,30 @@ class Ablation:
     cells: int
     worth: tuple[dict, ...]  # worth.csv's rows (harness/ablate.py, write_worth)
 
+    def title(self, names: _Names) -> str:
+        return (
+            f"{names.config(self.config)} ({SETTING_NAMES.get(f'yaw_{self.yaw}', self.yaw).lower()}, {self.protocol})"
+        )
 
-def load_ablations(root: Path) -> list[Ablation]:
+
+def load_ablations(root: Path) -> list[CommittedAblation]:
     """Every committed ablation that has its worth.csv, in the folders' order."""
     import tomllib
 
     found = []
     for worth in sorted((root / ABLATIONS).glob("*/worth.csv")):
         folder = worth.parent
-        spec = tomllib.loads((folder / "ablation.toml").read_text(encoding="utf-8"))
-        with (folder / "table.csv").open(newline="", encoding="utf-8") as fh:
-            seeds = [r["seeds"].split("/") for r in csv.DictReader(fh)]
-        with worth.open(newline="", encoding="utf-8") as fh:
-            rows = tuple(csv.DictReader(fh))
-        found.append(Ablation(folder, spec["config"], spec.get("yaw", "off"), spec.get("protocol", "round0"),
-                              tuple(spec["seeds"]), sum(int(d) for d, _ in seeds), sum(int(n) for _, n in seeds),
-                              rows))  # fmt: skip
+        try:
+            spec = ABLATION_DEFAULTS | tomllib.loads((folder / "ablation.toml").read_text(encoding="utf-8"))
+            with (folder / "table.csv").open(newline="", encoding="utf-8") as fh:
+                seeds = [r["seeds"].split("/") for r in csv.DictReader(fh)]
+            with worth.open(newline="", encoding="utf-8") as fh:
+                rows = tuple(csv.DictReader(fh))
+            done, cells = sum(int(d) for d, _ in seeds), sum(int(n) for _, n in seeds)
+            found.append(CommittedAblation(folder, spec["config"], spec["yaw"], spec["protocol"],
+                                           tuple(spec["seeds"]), done, cells, rows))  # fmt: skip
+        except (OSError, KeyError, ValueError, tomllib.TOMLDecodeError) as e:
+            raise ValueError(f"{folder}: not a committed ablation (`flyhil ablate --export`): {e}") from None
     return found
 
 
@@ -662,12 +712,8 @@ def _worth(r: dict, key: str) -> str:
     benefit, spread = float(r[f"{key}_benefit"]), float(r[f"{key}_spread"])
     if not math.isfinite(benefit):
         return "–"
-    d, unit = (0, "points") if key == "success" else (2, "cm")
-    return f"{benefit:+.{d}f} ± {spread:.{d}f} {unit} ({r[f'{key}_reading']})"
-
-
-def _direction(r: dict) -> str:
-    return {"-": "removed", "+": "added"}.get(r["direction"], "")
+    _, _, unit, d = next(m for m in MEASURES if m[0] == key)
+    return f"{worth_text(benefit, spread, d)} {unit} ({r[f'{key}_reading']})"
 
 
 def render_ablations(root: Path, names: _Names) -> list[str]:
@@ -686,26 +732,28 @@ def render_ablations(root: Path, names: _Names) -> list[str]:
              "compute.", ""]  # fmt: skip
     for ab in found:
         where = ab.folder.relative_to(root).as_posix()
-        lines += [f"### {names.config(ab.config)}, {SETTING_NAMES.get(f'yaw_{ab.yaw}', ab.yaw).lower()}", "",
+        lines += [f"### {ab.title(names)}", "",
                   f"[`{where}/table.md`]({where}/table.md): protocol `{ab.protocol}`, training seeds "
                   f"{', '.join(map(str, ab.seeds))}; {ab.done} of {ab.cells} cells done.", "",
                   "| variant | against | seeds | success | final position error |",
                   "|---|---|---|---|---|"]  # fmt: skip
         for r in ab.worth:
-            lines.append(f"| {r['variant'].replace('|', chr(92) + '|')} | {r['against']} | {r['seeds']} "
-                         f"| {_worth(r, 'success')} | {_worth(r, 'error')} |")  # fmt: skip
+            lines.append(f"| {md_cell(r['variant'])} | {r['against']} | {r['seeds']} | {_worth(r, 'success')} "
+                         f"| {_worth(r, 'error')} |")  # fmt: skip
         lines.append("")
     return lines
 
 
-def measured_cell(departure: str, found: list[Ablation], names: _Names) -> str:
+def measured_cell(departure: str, found: list[CommittedAblation], names: _Names) -> str:
     """The departures table's MEASURED cell of a row: its benefit in each committed ablation that varied it."""
     parts = []
     for ab in found:
         for r in ab.worth:
             if r["departure"] != departure:
                 continue
-            n, what = int(r["seeds"]), f"{names.config(ab.config)} {_direction(r)}"
+            n = int(r["seeds"])
+            what = f"{ab.title(names)} {DIRECTION_WORDS.get(r['direction'], 'changed')}"
+            what += f" together with {r['with']}" if r.get("with") else ""
             if r["success_reading"] in (MOOT, PENDING):
                 parts.append(f"{what}: {r['success_reading']}")
             else:
@@ -717,28 +765,30 @@ def measured_cell(departure: str, found: list[Ablation], names: _Names) -> str:
 FLIGHT_TIME = "a flight-time option: the ablations fly the policy alone"
 
 
-def learner_doc(root: Path, found: list[Ablation]) -> str | None:
+def learner_doc(root: Path, found: list[CommittedAblation]) -> str | None:
     """docs/learner.md with its departures table's MEASURED column written from the committed ablations (None
-    where the file or the column is missing)."""
+    where the file, the table or the column is missing). A departure of a worth.csv that no row names is an
+    error: the row was renamed since the ablation was tabled."""
     path = root / LEARNER_DOC
     if not path.is_file():
         return None
-    names, section, column, written, out = _Names(), False, None, False, []
-    for line in path.read_text(encoding="utf-8").split("\n"):
-        cells = re.split(r"(?<!\\)\|", line)  # a cell may hold an escaped |
-        if line.startswith("## "):
-            section, column = line == "## Departures from the paper", None
-        elif section and line.startswith("| departure "):
-            heads = [c.strip() for c in cells]
-            column = heads.index(MEASURED) if MEASURED in heads else None
-            written |= column is not None
-        elif section and column and line.startswith("| "):
-            keys = re.findall(r"`([\w.]+)`", cells[-2])
-            text = measured_cell(cells[1].strip().replace("\\|", "|"), found, names) if keys else FLIGHT_TIME
-            cells[column] = f" {text.replace('|', chr(92) + '|')} "
-            line = "|".join(cells)
-        out.append(line)
-    return "\n".join(out) if written else None
+    lines = path.read_text(encoding="utf-8").split("\n")
+    head, rows = departures_table(lines)
+    heads = [c.strip() for c in split_row(lines[head])] if head is not None else []
+    if MEASURED not in heads:
+        return None
+    column, names, seen = heads.index(MEASURED), _Names(), set()
+    for i in rows:
+        cells = split_row(lines[i])
+        name, keys = cells[1].strip().replace("\\|", "|"), re.findall(r"`([\w.]+)`", cells[-2])
+        seen.add(name)
+        cells[column] = f" {md_cell(measured_cell(name, found, names) if keys else FLIGHT_TIME)} "
+        lines[i] = "|".join(cells)
+    for ab in found:
+        if unknown := sorted({r["departure"] for r in ab.worth if r["departure"]} - seen):
+            raise ValueError(f"{ab.folder}/worth.csv: departures {unknown} are no row of {LEARNER_DOC}'s table: "
+                             "run `flyhil ablate --table-only` on the ablation again")  # fmt: skip
+    return "\n".join(lines)
 
 
 SITL_PAIRS = "docs/experiments/sitl/pairs.csv"  # written by docs/experiments/sitl_pairs.py

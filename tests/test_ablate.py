@@ -39,7 +39,7 @@ from harness.ablate import (
     variants,
 )
 from harness.cli import main
-from harness.results import mean_std, read_flights
+from harness.results import PENDING, mean_std, read_flights
 from learner.onboard.episode import load_folder
 from learner.training.imagination import agent_losses
 from learner.training.presets import presets
@@ -116,6 +116,7 @@ def smoke(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ablate") / "smoke"
     run = ablate(str(SMOKE), "--cpus", "2", "--out", str(out), "--export", str(out.parent / "export"))
     assert run.returncode == 0, run.stderr[-3000:]
+    (out.parent / "stdout.txt").write_text(run.stdout)
     assert "running default/seed0, default/seed1" in run.stderr  # the progress bar names the cells running
     return out
 
@@ -251,6 +252,12 @@ def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smok
     assert json.loads((copy / "ablation.json").read_text())["runs"] == runs  # no run recorded
     assert not (copy / "cells" / "default-agent.gamma" / "seed1").exists()  # and none started
     assert (copy / ".gitignore").read_text() == GITIGNORE
+    (copy / "cells" / "default-agent.gamma" / "seed0" / "cell.json").unlink()  # the variant has no seed done now
+    assert ablate(str(SMOKE), "--table-only", "--out", str(copy)).returncode == 0
+    with (copy / "worth.csv").open(newline="") as fh:
+        (worth,) = csv.DictReader(fh)
+    assert worth["name"] == "default-agent.gamma" and worth["seeds"] == "0"
+    assert worth["success_reading"] == worth["error_reading"] == PENDING
 
 
 def committed(folder: Path) -> dict[str, bytes]:
@@ -270,6 +277,9 @@ def test_export_holds_what_a_commit_keeps_of_the_finished_cells_and_copies_only_
     copy = tmp_path / "smoke"
     shutil.copytree(smoke, copy, symlinks=True)
     assert committed(ran) == committed(copy)  # the run's own export, after its last cell
+    exported = re.findall(r"^exported (\d+) changed file\(s\)", (smoke.parent / "stdout.txt").read_text(), re.M)
+    # After each of the 4 cells, and at the end: then ablation.json with the run's time, and the table that says it.
+    assert len(exported) == 4 + 1 and int(exported[-1]) == 2
     running = copy / "cells" / "default-agent.gamma" / "seed1"
     (running / "cell.json").unlink()  # a cell still flying: its training log is there, its record not yet
     dest = tmp_path / "docs" / "smoke"

@@ -2,13 +2,13 @@
 nothing else: both presets resolved for every configuration, their differing keys against the table's."""
 
 import argparse
-import re
 from dataclasses import asdict
 from pathlib import Path
 
 import pytest
 
 from harness.pipeline import schedule
+from harness.results import departure_rows
 from learner.onboard.streams import CONFIGS
 from learner.training.presets import presets
 from learner.training.train import load_config, resolve
@@ -31,11 +31,7 @@ def differing(config: str, a: str, b: str) -> set[str]:
 
 
 def table_keys() -> set[str]:
-    text = DOC.read_text()
-    section = text[text.index("## Departures from the paper") :]
-    section = section[: section.index("\n## ", 4)]
-    rows = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| departure")]
-    return {key for row in rows for key in re.findall(r"`([\w.]+)`", row.rstrip(" |").rsplit("|", 1)[-1])}
+    return {key for _, keys in departure_rows(DOC.read_text()) for key in keys}
 
 
 def test_every_difference_between_the_default_and_the_paper_preset_has_a_row_and_every_row_a_difference():

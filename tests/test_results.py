@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from harness import results
@@ -556,6 +556,12 @@ DOC = """# x
 | Acts later | because | old | `warm` |
 | A flight option | because | old | |
 
+A second table in the section:
+
+| departure | measured benefit | keys |
+|---|---|---|
+| A reward p(r \\| z) | kept too | `vld.a` |
+
 ## Another table
 
 | departure | measured benefit | keys |
@@ -578,7 +584,14 @@ def _ablation(root: Path, name: str, rows: list[dict]) -> None:
 finite = st.floats(-100, 100, allow_nan=False)
 
 
-@given(benefit=finite, spread=st.floats(0, 50), error=finite, seeds=st.integers(1, 3),
+def _signed(x: float, decimals: int) -> str:
+    """An independent rounding: round() then a sign, with no '-0'."""
+    r = round(x, decimals) + 0.0
+    return f"{'+' if r >= 0 else '-'}{abs(r):.{decimals}f}"
+
+
+@settings(deadline=None)
+@given(benefit=finite, spread=st.floats(0, 50), error=finite | st.just(math.nan), seeds=st.integers(1, 3),
        word=st.sampled_from(["helps", "hurts", "within the spread"]))  # fmt: skip
 def test_the_measured_column_quotes_each_ablations_worth_and_nothing_else_changes(benefit, spread, error, seeds, word):
     import tempfile
@@ -587,31 +600,53 @@ def test_the_measured_column_quotes_each_ablations_worth_and_nothing_else_change
         root = Path(tmp)
         (root / "docs").mkdir()
         (root / results.LEARNER_DOC).write_text(DOC)
-        base = {"name": "v", "variant": "default − A reward p(r | z)", "departure": "A reward p(r | z)",
+        base = {"name": "v", "variant": "default − A reward p(r | z)", "departure": "A reward p(r | z)", "with": "",
                 "direction": "-", "against": "default", "seeds": seeds, "success_benefit": benefit,
                 "success_spread": spread, "success_reading": word, "error_benefit": error, "error_spread": 1.5,
                 "error_reading": "within the spread"}  # fmt: skip
         moot = base | {"name": "w", "departure": "Acts later", "seeds": 0, "success_reading": results.MOOT,
                        "error_reading": results.MOOT}  # fmt: skip
         _ablation(root, "lidarvel", [base, moot])
-        _ablation(root, "mocapvel", [base | {"direction": "+", "against": "paper", "seeds": 3}])
+        _ablation(root, "mocapvel", [base | {"direction": "+", "against": "paper", "seeds": 3, "with": "B; C"}])
         text = results.generate(root)[root / results.LEARNER_DOC]
         lines = text.splitlines()
         row = next(line for line in lines if line.startswith("| A reward"))
         cell = row.split(" | ")[2]
         s = "s" if seeds != 1 else ""
-        worth = (f"success {benefit:+.0f} ± {spread:.0f} points ({word}), position {error:+.2f} ± 1.50 cm (within "
-                 "the spread)")  # fmt: skip
-        assert cell == f"LiDARVel removed, {seeds} seed{s}: {worth}; MocapVel added, 3 seeds: {worth}"
+        position = f"{_signed(error, 2)} ± 1.50 cm (within the spread)" if math.isfinite(error) else "–"
+        worth = f"success {_signed(benefit, 0)} ± {spread:.0f} points ({word}), position {position}"
+        assert cell == (f"LiDARVel (yaw disabled, round0) removed, {seeds} seed{s}: {worth}; "
+                        f"MocapVel (yaw disabled, round0) added together with B; C, 3 seeds: {worth}")  # fmt: skip
         assert "| Not varied | because | not ablated | `vld.b` |" in lines
-        assert f"| Acts later | because | LiDARVel removed: {results.MOOT} | `warm` |" in lines
+        assert f"| Acts later | because | LiDARVel (yaw disabled, round0) removed: {results.MOOT} | `warm` |" in lines
         assert f"| A flight option | because | {results.FLIGHT_TIME} | |" in lines
         assert "| A reward p(r \\| z) | kept | `vld.a` |" in lines  # another section's table: left alone
+        assert "| A reward p(r \\| z) | kept too | `vld.a` |" in lines  # and the section's second table
         changed = [(a, b) for a, b in zip(DOC.splitlines(), lines, strict=True) if a != b]
         assert len(changed) == 4 and all(a.replace("| old |", "") != a for a, _ in changed)
         md = results.generate(root)[root / results.RESULTS_MD]
         assert "protocol `round0`, training seeds 0, 1, 2; 5 of 6 cells done." in md
-        assert (
-            f"| default − A reward p(r \\| z) | default | {seeds} | {benefit:+.0f} ± {spread:.0f} points ({word}) |"
-            in md
-        )
+        success = f"{_signed(benefit, 0)} ± {spread:.0f} points ({word})"
+        assert f"| default − A reward p(r \\| z) | default | {seeds} | {success} |" in md
+
+
+def test_a_worth_csv_departure_that_no_row_names_is_a_one_line_error(tmp_path):
+    (tmp_path / "docs").mkdir()
+    (tmp_path / results.LEARNER_DOC).write_text(DOC)
+    old = {
+        "name": "v",
+        "variant": "default − Old name",
+        "departure": "Old name",
+        "direction": "-",
+        "against": "default",
+        "seeds": 0,
+        "success_reading": results.PENDING,
+        "error_reading": results.PENDING,
+    }
+    _ablation(tmp_path, "lidarvel", [old])
+    with pytest.raises(ValueError, match=r"lidarvel/worth\.csv: departures \['Old name'\] are no row") as e:
+        results.generate(tmp_path)
+    assert "\n" not in str(e.value)
+    (tmp_path / results.ABLATIONS / "lidarvel" / "table.csv").unlink()
+    with pytest.raises(ValueError, match=r"lidarvel: not a committed ablation .*table\.csv"):
+        results.generate(tmp_path)
