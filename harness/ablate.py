@@ -88,6 +88,7 @@ GITIGNORE = """# flyhil ablate: commit the table and the cells' records; the res
 !.gitignore
 !ablation.toml
 !ablation.json
+!ablate.log
 !table.md
 !table.csv
 !worth.csv
@@ -556,13 +557,13 @@ def _options(stage: Stage | Step, name: str) -> dict:
 
 
 def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None, cores: int, done: int,
-              finished: Callable[[], Any] = lambda: None) -> dict:  # fmt: skip
+              finished: Callable[[], Any] = lambda: None, say: Callable[[str], Any] = tqdm.write) -> dict:  # fmt: skip
     """The cells on Ray: each stage a task that takes the results of those it reads as arguments, so Ray starts
     it once they are done; each cell's flights after its last stage. As many cells at a time as the cluster has
     CPUs, first those a stopped run left trained and not flown (minutes each), then the rest in the file's
     order: a cell's flights then go before later cells' trainings, so that a stopped run leaves finished cells
-    rather than many trained ones not yet flown. `finished()` after each cell done. Returns the failures, by
-    cell."""
+    rather than many trained ones not yet flown. `finished()` after each cell done; `say` each cell's end, a
+    line. Returns the failures, by cell."""
     connect(address or os.environ.get("RAY_ADDRESS"), cores)
     import ray
 
@@ -618,9 +619,9 @@ def run_cells(todo: list[Cell], collections: dict[int, Row], address: str | None
                 except ray.exceptions.RayError as e:
                     cause = getattr(e, "cause", None) or e
                     failed[where] = f"{type(cause).__name__}: {str(cause).strip().splitlines()[-1]}"
-                    tqdm.write(f"{where}: failed ({failed[where]})")
+                    say(f"{where}: failed ({failed[where]})")
                     continue
-                tqdm.write(f"{where}: done ({body['wall_s'] / 60:.1f} min)")
+                say(f"{where}: done ({body['wall_s'] / 60:.1f} min)")
                 bar.update(1)
                 finished()
     return failed
@@ -680,24 +681,33 @@ def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool
     found, collections, moot = cells(ab, path, out, cores)
     atomic_write(out / ".gitignore", lambda fh: fh.write(GITIGNORE.encode()))
 
+    def say(line: str) -> None:
+        """A line on the terminal and, for a run, in OUT/ablate.log: the run's log, kept in a commit."""
+        tqdm.write(line)
+        if not table_only:
+            with (out / "ablate.log").open("a") as fh:  # a kill leaves at most its last line cut
+                fh.write(f"{time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime())} UTC {line}\n")
+
     def tabled() -> Path:
         table = write_table(out, ab, path, found, collections, moot)
         if export_to is not None:
             try:  # a full disk there must not stop the run: the run's own folder has it all
                 tqdm.write(f"exported {export(out, export_to)} changed file(s) to {export_to}")
             except OSError as e:
-                tqdm.write(f"--export {export_to}: not exported ({e})")
+                say(f"--export {export_to}: not exported ({e})")
         return table
 
     if table_only:
         return tabled()
     atomic_write(out / "ablation.toml", lambda fh: fh.write(path.read_bytes()))
     todo = [c for c in found if not c.record.exists()]
+    say(f"flyhil ablate {path} at {code_version()}: {len(todo)} of {len(found)} cells to run, {cores} CPUs")
     started = time.perf_counter()
     try:
-        failed = run_cells(todo, collections, address, cores, len(found) - len(todo), tabled) if todo else {}
+        failed = run_cells(todo, collections, address, cores, len(found) - len(todo), tabled, say) if todo else {}
     finally:  # an interrupted run keeps its compute and the table of the cells it finished
         _record_run(out, path, address, cores, time.perf_counter() - started)
+        say(f"run ended after {(time.perf_counter() - started) / 3600:.2f} h")
         table = tabled()
     if failed:
         raise ValueError(f"{len(failed)} cell(s) failed, logs in {out}/cells/<variant>/seed<N>/logs/: "

@@ -117,6 +117,15 @@ def smoke(tmp_path_factory) -> Path:
     run = ablate(str(SMOKE), "--cpus", "2", "--out", str(out), "--export", str(out.parent / "export"))
     assert run.returncode == 0, run.stderr[-3000:]
     (out.parent / "stdout.txt").write_text(run.stdout)
+    log = (out / "ablate.log").read_text().splitlines()  # the run's log: its start, each cell's end, its end
+    assert "ablations/smoke.toml at " in log[0] and log[0].endswith(": 4 of 4 cells to run, 2 CPUs")
+    assert sorted(line.split(" UTC ")[1].split(":")[0] for line in log[1:-1]) == [
+        "default seed 0",
+        "default seed 1",
+        "default-agent.gamma seed 0",
+        "default-agent.gamma seed 1",
+    ]
+    assert re.search(r"UTC run ended after \d+\.\d\d h$", log[-1])
     assert "running default/seed0, default/seed1" in run.stderr  # the progress bar names the cells running
     return out
 
@@ -278,8 +287,8 @@ def test_export_holds_what_a_commit_keeps_of_the_finished_cells_and_copies_only_
     shutil.copytree(smoke, copy, symlinks=True)
     assert committed(ran) == committed(copy)  # the run's own export, after its last cell
     exported = re.findall(r"^exported (\d+) changed file\(s\)", (smoke.parent / "stdout.txt").read_text(), re.M)
-    # After each of the 4 cells, and at the end: then ablation.json with the run's time, and the table that says it.
-    assert len(exported) == 4 + 1 and int(exported[-1]) == 2
+    # After each of the 4 cells, and at the end: then the log, ablation.json with the run's time and the table.
+    assert len(exported) == 4 + 1 and int(exported[-1]) == 3
     running = copy / "cells" / "default-agent.gamma" / "seed1"
     (running / "cell.json").unlink()  # a cell still flying: its training log is there, its record not yet
     dest = tmp_path / "docs" / "smoke"
@@ -319,8 +328,8 @@ def test_a_commit_of_the_ablation_folder_keeps_the_records_and_no_checkpoints_or
     added = subprocess.run(["git", "-C", str(repo), "add", "--dry-run", "."], capture_output=True, text=True,
                            check=True).stdout  # fmt: skip
     names = {Path(line.split("'")[1]).name for line in added.splitlines()}
-    assert names == {".gitignore", "ablation.toml", "ablation.json", "table.md", "table.csv", "worth.csv", "cell.json",
-                     "flights_smoke-pair.csv", "train_log.jsonl", "stages.json"}  # fmt: skip
+    assert names == {".gitignore", "ablation.toml", "ablation.json", "ablate.log", "table.md", "table.csv", "worth.csv",
+                     "cell.json", "flights_smoke-pair.csv", "train_log.jsonl", "stages.json"}  # fmt: skip
     # A clone of the commit remakes the same table, the shared collections' and model phases' times included.
     git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
     subprocess.run([*git, "add", "."], check=True)
