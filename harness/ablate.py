@@ -121,6 +121,9 @@ class ExplicitVariant:
     base: str
     set: tuple[str, ...] = ()
     label: str | None = None
+    # Rows of the departures table (each named by one of its keys) changed together: on `default`, set to the
+    # paper preset's values; on `paper`, to the default preset's. `set` applies after them.
+    departures: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -286,6 +289,8 @@ def _check(ab: Ablation, where: Path) -> None:
             raise ValueError(f"{where}: variant {v.name!r}: base {v.base!r} is not 'paper' or 'default'")
         if not isinstance(v.set, tuple) or not all(isinstance(x, str) for x in v.set):
             raise ValueError(f"{where}: variant {v.name!r}: set must be a list of KEY=VALUE strings")
+        if not isinstance(v.departures, tuple) or not all(isinstance(x, str) for x in v.departures):
+            raise ValueError(f"{where}: variant {v.name!r}: departures must be a list of keys of the table's rows")
     for n in ab.needs:
         if n.direction not in DIRECTIONS:
             raise ValueError(f"{where}: needs {n.departure!r}: direction {n.direction!r} is not one of "
@@ -349,8 +354,15 @@ def variants(ab: Ablation, where: Path, doc: Path = DOC) -> list[Variant]:
                                      need.why if need else None, base, sign,
                                      tuple(g.name for g in group[1:]) if need else ()))  # fmt: skip
     for v in ab.variants:
-        found.append(Variant(v.name, v.label or f"{v.base} + {', '.join(v.set)}", getattr(ab, v.base),
-                             parse_set(list(v.set)), against=v.base))  # fmt: skip
+        if unknown := [k for k in v.departures if k not in by_key]:
+            raise ValueError(f"{where}: variant {v.name!r}: departures {unknown}: no row of {doc.name}'s table names "
+                             "them")  # fmt: skip
+        source = "paper" if v.base == "default" else "default"
+        keys = [k for d in dict.fromkeys(by_key[k] for k in v.departures) for k in d.keys]
+        overlay = _nested({k: values[source][k] for k in keys if values[source].get(k) != values[v.base].get(k)})
+        changed = [f"{'−' if v.base == 'default' else '+'} {by_key[k].name}" for k in v.departures] + list(v.set)
+        found.append(Variant(v.name, v.label or f"{v.base} {', '.join(changed)}", getattr(ab, v.base),
+                             merge(overlay, parse_set(list(v.set))), against=v.base))  # fmt: skip
     names = [v.name for v in found]
     if dupes := sorted({n for n in names if names.count(n) > 1}):
         raise ValueError(f"{where}: two variants of one name {dupes}: rename one of the [[variants]]")

@@ -16,6 +16,7 @@ import statistics
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,7 @@ from harness.ablate import (
     DOC,
     GITIGNORE,
     Ablation,
+    ExplicitVariant,
     cells,
     departures,
     difference,
@@ -42,7 +44,7 @@ from harness.cli import main
 from harness.results import PENDING, mean_std, read_flights
 from learner.onboard.episode import load_folder
 from learner.training.imagination import agent_losses
-from learner.training.presets import presets
+from learner.training.presets import merge, presets
 
 
 def actor_grads(model, policy, value, target, start, cfg, seed: int = 1) -> list[torch.Tensor]:
@@ -418,6 +420,27 @@ def test_a_departure_row_added_to_the_table_and_the_preset_makes_two_variants(tm
     assert found["paper+grad_clip"].overlay == {"grad_clip": 5.0}
     assert found["default-grad_clip"].overlay == {"grad_clip": 1.0}
     assert found["paper+grad_clip"].label == "paper + Gradient clip 5"
+
+
+def test_a_variant_of_several_departures_sets_each_rows_keys_as_its_single_variant_does():
+    """`departures` in a [[variants]] table: the rows removed (or added) together, each with its own values,
+    and `set` over them."""
+    extra = (ExplicitVariant("default-some", "default", ("agent.knots=2",), None, ("agent.gamma", "iterations")),
+             ExplicitVariant("paper-some", "paper", (), None, ("agent.horizon",)))  # fmt: skip
+    ab = Ablation(config="lidarvel", seeds=(0,), evaluations={"nine": ("scenarios/fly_to_marker.toml",)},
+                  variants=extra)  # fmt: skip
+    found = {v.name: v for v in variants(ab, Path("x.toml"))}
+    alone = merge(found["default-agent.gamma"].overlay, found["default-iterations"].overlay)
+    assert found["default-some"].overlay == merge(alone, {"agent": {"knots": 2}})
+    assert (
+        found["default-some"].label == "default − Discount 0.9, − Phased schedule: the model frozen while the "
+        "controller trains, agent.knots=2"
+    )
+    assert found["paper-some"].overlay == found["paper+agent.horizon"].overlay == {"agent": {"horizon": 25}}
+    assert found["default-some"].against == "default" and found["paper-some"].against == "paper"
+    bad = replace(ab, variants=(ExplicitVariant("x", "default", departures=("agent.gama",)),))
+    with pytest.raises(ValueError, match=r"^x\.toml: variant 'x': departures \['agent\.gama'\]: no row"):
+        variants(bad, Path("x.toml"))
 
 
 # A good file: these top-level keys and the [evaluations] table; each bad case changes one thing.
