@@ -690,6 +690,8 @@ def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool
     ab = load_ablation(path)
     check_out_dir(out)
     _check_export(out, export_to)
+    started = time.perf_counter()
+    run_index = len(json.loads((out / "ablation.json").read_text())["runs"]) if (out / "ablation.json").exists() else 0
     found, collections, moot = cells(ab, path, out, cores)
     atomic_write(out / ".gitignore", lambda fh: fh.write(GITIGNORE.encode()))
 
@@ -700,7 +702,9 @@ def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool
             with (out / "ablate.log").open("a") as fh:  # a kill leaves at most its last line cut
                 fh.write(f"{time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime())} UTC {line}\n")
 
-    def tabled() -> Path:
+    def tabled(ended: bool = False) -> Path:
+        if not table_only:  # the run's time so far: a run killed (-9) is counted to its last finished cell
+            record_run(out, path, address, cores, time.perf_counter() - started, run_index, ended)
         table = write_table(out, ab, path, found, collections, moot)
         if export_to is not None:
             try:  # a full disk there must not stop the run: the run's own folder has it all
@@ -714,25 +718,26 @@ def run(path: Path, out: Path, address: str | None, cores: int, table_only: bool
     atomic_write(out / "ablation.toml", lambda fh: fh.write(path.read_bytes()))
     todo = [c for c in found if not c.record.exists()]
     say(f"flyhil ablate {path} at {code_version()}: {len(todo)} of {len(found)} cells to run, {cores} CPUs")
-    started = time.perf_counter()
+    record_run(out, path, address, cores, 0.0, run_index, ended=False)
     try:
         failed = run_cells(todo, collections, address, cores, len(found) - len(todo), tabled, say) if todo else {}
     finally:  # an interrupted run keeps its compute and the table of the cells it finished
-        _record_run(out, path, address, cores, time.perf_counter() - started)
         say(f"run ended after {(time.perf_counter() - started) / 3600:.2f} h")
-        table = tabled()
+        table = tabled(ended=True)
     if failed:
         raise ValueError(f"{len(failed)} cell(s) failed, logs in {out}/cells/<variant>/seed<N>/logs/: "
                          + "; ".join(f"{k}: {v}" for k, v in failed.items()))  # fmt: skip
     return table
 
 
-def _record_run(out: Path, path: Path, address: str | None, cores: int, wall: float) -> None:
-    """OUT/ablation.json: every run of the ablation, with its wall time, where it ran and the code version."""
+def record_run(out: Path, path: Path, address: str | None, cores: int, wall: float, index: int, ended: bool) -> None:
+    """OUT/ablation.json: every run of the ablation, with its wall time, where it ran and the code version; run
+    `index`'s entry written (again) with its time so far, and whether it has ended (a killed run has not)."""
     record = out / "ablation.json"
     runs = json.loads(record.read_text())["runs"] if record.exists() else []
-    runs.append({"wall_s": round(wall, 1), "address": address or os.environ.get("RAY_ADDRESS") or "local",
-                 "cores": cores, "code_version": code_version()})  # fmt: skip
+    where = address or os.environ.get("RAY_ADDRESS") or "local"
+    runs[index : index + 1] = [{"wall_s": round(wall, 1), "ended": ended, "address": where, "cores": cores,
+                                "code_version": code_version()}]  # fmt: skip
     body = {"ablation": str(path), "runs": runs}
     atomic_write(record, lambda fh: fh.write(json.dumps(body, indent=1).encode()))
 
@@ -894,8 +899,10 @@ def write_table(out: Path, ab: Ablation, path: Path, found: list[Cell], collecti
     }[ab.protocol]
     scale = f", iteration counts scaled by {ab.iteration_scale:g}" if ab.iteration_scale != 1 else ""
     runs = json.loads((out / "ablation.json").read_text())["runs"] if (out / "ablation.json").exists() else []
+    cut = sum(r.get("ended") is False for r in runs)
     ran = (f"The {len(runs)} run(s) of `flyhil ablate` so far took {sum(r['wall_s'] for r in runs) / 3600:.1f} h of "
-           "wall time, each on its cores (`ablation.json`).") if runs else ""  # fmt: skip
+           "wall time, each on its cores (`ablation.json`)" + (f"; {cut} of them stopped or still going, each counted "
+           "to its last finished cell" if cut else "") + ".") if runs else ""  # fmt: skip
     files = "; ".join(f"{g}: {', '.join(f'`{f}`' for f in fs)}" for g, fs in ab.evaluations.items())
     lines = [f"# Ablation: {path.stem}", "",
              f"`flyhil ablate {shlex.quote(str(path))}`: {CONFIG_NAMES.get(ab.config, ab.config)}, "

@@ -37,6 +37,7 @@ from harness.ablate import (
     in_one_line,
     load_ablation,
     reading,
+    record_run,
     resolved,
     variants,
 )
@@ -166,8 +167,13 @@ def test_the_smoke_ablation_trains_every_variant_and_seed_on_one_collection_per_
         assert logs[0][1 : len(phase)] == logs[1][1 : len(phase)] == phase[1:]
     md = (smoke / "table.md").read_text()
     assert "Still to run" not in md  # every cell done
-    wall = json.loads((smoke / "ablation.json").read_text())["runs"][0]["wall_s"]
-    assert f"The 1 run(s) of `flyhil ablate` so far took {wall / 3600:.1f} h of wall time" in md
+    (run,) = json.loads((smoke / "ablation.json").read_text())["runs"]
+    assert (
+        run["ended"] is True
+        and f"The 1 run(s) of `flyhil ablate` so far took {run['wall_s'] / 3600:.1f} h of "
+        "wall time, each on its cores (`ablation.json`)."
+        in md
+    )
     with (smoke / "table.csv").open(newline="") as fh:
         table = list(csv.DictReader(fh))
     assert [t["variant"] for t in table] == ["default", "default-agent.gamma"]
@@ -243,6 +249,22 @@ def test_a_benefit_is_the_difference_of_the_seed_means_read_against_both_rows_sp
     assert reading(math.nan, spread) == "–"
 
 
+def test_a_runs_record_is_kept_as_it_goes_so_a_killed_run_counts_to_its_last_finished_cell(tmp_path):
+    (tmp_path / "ablation.json").write_text(json.dumps({"ablation": "x.toml", "runs": [{"wall_s": 5.0}]}))
+    for wall in (0.0, 60.0, 120.0):  # its start, then two finished cells, then a kill -9: no end written
+        record_run(tmp_path, Path("x.toml"), None, 2, wall, 1, ended=False)
+    runs = json.loads((tmp_path / "ablation.json").read_text())["runs"]
+    assert [r["wall_s"] for r in runs] == [5.0, 120.0] and runs[1]["ended"] is False and runs[1]["cores"] == 2
+    record_run(tmp_path, Path("x.toml"), None, 2, 130.0, 1, ended=True)
+    assert json.loads((tmp_path / "ablation.json").read_text())["runs"][1] | {"code_version": ""} == {
+        "wall_s": 130.0,
+        "ended": True,
+        "address": "local",
+        "cores": 2,
+        "code_version": "",
+    }
+
+
 def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smoke, tmp_path):
     copy = tmp_path / "smoke"
     shutil.copytree(smoke, copy, symlinks=True)
@@ -261,6 +283,12 @@ def test_table_only_writes_the_table_of_the_finished_cells_and_runs_nothing(smok
         f"cell time, {mean / 120:.1f} h with 2 side by side" in md
     )
     assert json.loads((copy / "ablation.json").read_text())["runs"] == runs  # no run recorded
+    record = {"ablation": str(SMOKE), "runs": [*runs, {**runs[0], "ended": False}]}  # a second run, killed
+    (copy / "ablation.json").write_text(json.dumps(record))
+    assert ablate(str(SMOKE), "--table-only", "--out", str(copy)).returncode == 0
+    assert (
+        "; 1 of them stopped or still going, each counted to its last finished cell." in (copy / "table.md").read_text()
+    )
     assert not (copy / "cells" / "default-agent.gamma" / "seed1").exists()  # and none started
     assert (copy / ".gitignore").read_text() == GITIGNORE
     (copy / "cells" / "default-agent.gamma" / "seed0" / "cell.json").unlink()  # the variant has no seed done now
