@@ -169,7 +169,7 @@ class Variant:
     why: str | None = None  # why it carries other departures ([[needs]])
     against: str | None = None  # the variant it changes: its direction's base, or an explicit variant's base
     sign: str = ""  # "+": the departure added to the paper preset; "-": removed from the default one
-    carries: tuple[str, ...] = ()  # the departures it carries with it ([[needs]]), by their rows' names
+    carries: tuple[str, ...] = ()  # the departures it carries ([[needs]]) or changes ([[variants]]), by name
 
 
 @dataclass(frozen=True)
@@ -361,8 +361,11 @@ def variants(ab: Ablation, where: Path, doc: Path = DOC) -> list[Variant]:
         keys = [k for d in dict.fromkeys(by_key[k] for k in v.departures) for k in d.keys]
         overlay = _nested({k: values[source][k] for k in keys if values[source].get(k) != values[v.base].get(k)})
         changed = [f"{'−' if v.base == 'default' else '+'} {by_key[k].name}" for k in v.departures] + list(v.set)
+        # Departures alone and nothing else: read as the direction's variants are, their worth together.
+        sign = ("-" if v.base == "default" else "+") if v.departures and not v.set else ""
         found.append(Variant(v.name, v.label or f"{v.base} {', '.join(changed)}", getattr(ab, v.base),
-                             merge(overlay, parse_set(list(v.set))), against=v.base))  # fmt: skip
+                             merge(overlay, parse_set(list(v.set))), against=v.base, sign=sign,
+                             carries=tuple(by_key[k].name for k in v.departures)))  # fmt: skip
     names = [v.name for v in found]
     if dupes := sorted({n for n in names if names.count(n) > 1}):
         raise ValueError(f"{where}: two variants of one name {dupes}: rename one of the [[variants]]")

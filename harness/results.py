@@ -749,11 +749,16 @@ def measured_cell(departure: str, found: list[CommittedAblation], names: _Names)
     parts = []
     for ab in found:
         for r in ab.worth:
-            if r["departure"] != departure:
+            group = r.get("with", "").split("; ") if r.get("with") else []
+            if r["departure"] == departure:  # the row's own variant, with those it carries
+                what = f"{ab.title(names)} {DIRECTION_WORDS.get(r['direction'], 'changed')}"
+                what += f" together with {r['with']}" if group else ""
+            elif not r["departure"] and departure in group and r["direction"] in DIRECTION_WORDS:
+                what = (f"{ab.title(names)} {DIRECTION_WORDS[r['direction']]} at once with {len(group) - 1} other "
+                        f"departures (`{r['name']}`)")  # fmt: skip
+            else:
                 continue
             n = int(r["seeds"])
-            what = f"{ab.title(names)} {DIRECTION_WORDS.get(r['direction'], 'changed')}"
-            what += f" together with {r['with']}" if r.get("with") else ""
             if r["success_reading"] in (MOOT, PENDING):
                 parts.append(f"{what}: {r['success_reading']}")
             else:

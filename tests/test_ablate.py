@@ -454,7 +454,8 @@ def test_a_variant_of_several_departures_sets_each_rows_keys_as_its_single_varia
     """`departures` in a [[variants]] table: the rows removed (or added) together, each with its own values,
     and `set` over them."""
     extra = (ExplicitVariant("default-some", "default", ("agent.knots=2",), None, ("agent.gamma", "iterations")),
-             ExplicitVariant("paper-some", "paper", (), None, ("agent.horizon",)))  # fmt: skip
+             ExplicitVariant("paper-some", "paper", (), None, ("agent.horizon",)),
+             ExplicitVariant("default-two", "default", (), None, ("agent.gamma", "iterations")))  # fmt: skip
     ab = Ablation(config="lidarvel", seeds=(0,), evaluations={"nine": ("scenarios/fly_to_marker.toml",)},
                   variants=extra)  # fmt: skip
     found = {v.name: v for v in variants(ab, Path("x.toml"))}
@@ -466,6 +467,11 @@ def test_a_variant_of_several_departures_sets_each_rows_keys_as_its_single_varia
     )
     assert found["paper-some"].overlay == found["paper+agent.horizon"].overlay == {"agent": {"horizon": 25}}
     assert found["default-some"].against == "default" and found["paper-some"].against == "paper"
+    # Departures alone are read as their direction's variants are: their worth together, signed the same way.
+    assert found["default-two"].overlay == alone and found["default-two"].sign == "-"
+    assert found["paper-some"].sign == "+" and found["default-some"].sign == ""  # a --set of its own: a change
+    assert found["default-two"].carries == ("Discount 0.9", "Phased schedule: the model frozen while the controller "
+                                            "trains")  # fmt: skip
     bad = replace(ab, variants=(ExplicitVariant("x", "default", departures=("agent.gama",)),))
     with pytest.raises(ValueError, match=r"^x\.toml: variant 'x': departures \['agent\.gama'\]: no row"):
         variants(bad, Path("x.toml"))

@@ -607,7 +607,8 @@ def test_the_measured_column_quotes_each_ablations_worth_and_nothing_else_change
         moot = base | {"name": "w", "departure": "Acts later", "seeds": 0, "success_reading": results.MOOT,
                        "error_reading": results.MOOT}  # fmt: skip
         _ablation(root, "lidarvel", [base, moot])
-        _ablation(root, "mocapvel", [base | {"direction": "+", "against": "paper", "seeds": 3, "with": "B; C"}])
+        group = base | {"name": "g", "departure": "", "with": "Not varied; A reward p(r | z)"}  # [[variants]]
+        _ablation(root, "mocapvel", [base | {"direction": "+", "against": "paper", "seeds": 3, "with": "B; C"}, group])
         text = results.generate(root)[root / results.LEARNER_DOC]
         lines = text.splitlines()
         row = next(line for line in lines if line.startswith("| A reward"))
@@ -615,15 +616,17 @@ def test_the_measured_column_quotes_each_ablations_worth_and_nothing_else_change
         s = "s" if seeds != 1 else ""
         position = f"{_signed(error, 2)} ± 1.50 cm (within the spread)" if math.isfinite(error) else "–"
         worth = f"success {_signed(benefit, 0)} ± {spread:.0f} points ({word}), position {position}"
+        together = f"MocapVel (yaw disabled, round0) removed at once with 1 other departures (`g`), {seeds} seed{s}"
         assert cell == (f"LiDARVel (yaw disabled, round0) removed, {seeds} seed{s}: {worth}; "
-                        f"MocapVel (yaw disabled, round0) added together with B; C, 3 seeds: {worth}")  # fmt: skip
-        assert "| Not varied | because | not ablated | `vld.b` |" in lines
+                        f"MocapVel (yaw disabled, round0) added together with B; C, 3 seeds: {worth}; "
+                        f"{together}: {worth}")  # fmt: skip
+        assert f"| Not varied | because | {together}: {worth} | `vld.b` |" in lines
         assert f"| Acts later | because | LiDARVel (yaw disabled, round0) removed: {results.MOOT} | `warm` |" in lines
         assert f"| A flight option | because | {results.FLIGHT_TIME} | |" in lines
         assert "| A reward p(r \\| z) | kept | `vld.a` |" in lines  # another section's table: left alone
         assert "| A reward p(r \\| z) | kept too | `vld.a` |" in lines  # and the section's second table
         changed = [(a, b) for a, b in zip(DOC.splitlines(), lines, strict=True) if a != b]
-        assert len(changed) == 4 and all(a.replace("| old |", "") != a for a, _ in changed)
+        assert len(changed) == 4 and all("| old |" in a for a, _ in changed)
         md = results.generate(root)[root / results.RESULTS_MD]
         assert "protocol `round0`, training seeds 0, 1, 2; 5 of 6 cells done." in md
         success = f"{_signed(benefit, 0)} ± {spread:.0f} points ({word})"
