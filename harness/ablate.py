@@ -171,6 +171,11 @@ class Variant:
     sign: str = ""  # "+": the departure added to the paper preset; "-": removed from the default one
     carries: tuple[str, ...] = ()  # the departures it carries ([[needs]]) or changes ([[variants]]), by name
 
+    def worth_row(self) -> dict[str, Any]:
+        """What worth.csv says of the variant itself, beside its figures."""
+        return {"name": self.name, "variant": self.label, "departure": self.departure or "",
+                "with": "; ".join(self.carries), "direction": self.sign, "against": self.against}  # fmt: skip
+
 
 @dataclass(frozen=True)
 class Step:
@@ -794,8 +799,7 @@ def verdicts(ab: Ablation, found: list[Cell]) -> list[dict]:
         if not seeds:
             continue
         sign = -1.0 if v.sign == "-" else 1.0  # removing D: its benefit is what the variant lost
-        row = {"variant": v.label, "name": v.name, "departure": v.departure or "", "with": "; ".join(v.carries),
-               "direction": v.sign, "against": v.against, "seeds": len(seeds)}  # fmt: skip
+        row = v.worth_row() | {"seeds": len(seeds)}
         for key, better in (("success", 1.0), ("error", -1.0)):
             d, spread = difference(
                 [per_seed[v.against, s][key] for s in seeds], [per_seed[v.name, s][key] for s in seeds]
@@ -873,9 +877,7 @@ def write_worth(out: Path, read: list[dict], found: list[Cell], moot: list[Varia
     done = {r["name"] for r in read}
     pending = [v for v in {c.variant.name: c.variant for c in found}.values() if v.against and v.name not in done]
     for v, word in [(v, PENDING) for v in pending] + [(v, MOOT) for v in moot]:
-        writer.writerow({"name": v.name, "variant": v.label, "departure": v.departure or "",
-                         "with": "; ".join(v.carries), "direction": v.sign, "against": v.against, "seeds": 0,
-                         "success_reading": word, "error_reading": word})  # fmt: skip
+        writer.writerow(v.worth_row() | {"seeds": 0, "success_reading": word, "error_reading": word})
     atomic_write(out / "worth.csv", lambda fh: fh.write(text.getvalue().encode()))
 
 
