@@ -418,7 +418,7 @@ def _odd(group: list[Row]) -> list[str]:
     return [*lines, ""] if odd else []
 
 
-def render_results(rows: list[Row], root: Path) -> str:
+def render_results(rows: list[Row], root: Path, ablations: list[CommittedAblation]) -> str:
     names = _Names()
     lines = list(HEADER)
     if not rows:
@@ -433,7 +433,7 @@ def render_results(rows: list[Row], root: Path) -> str:
         lines += [*_table(group, names, setting), ""]
         lines += _odd(group)
     lines += render_sweeps(root, names)
-    lines += render_ablations(root, names)
+    lines += render_ablations(ablations, root, names)
     lines += render_realtime(rows, names, root)
     lines += render_firmware(root)
     lines += [
@@ -658,11 +658,12 @@ def departure_rows(text: str) -> list[tuple[str, tuple[str, ...]]]:
     """The departures table's rows: each one's name (its first column) and the config keys it names (its last;
     none for a flight-time row)."""
     lines = text.split("\n")
-    found = []
-    for i in departures_table(lines)[1]:
-        cells = split_row(lines[i])
-        found.append((cells[1].strip().replace("\\|", "|"), tuple(re.findall(r"`([\w.]+)`", cells[-2]))))
-    return found
+    return [_name_and_keys(split_row(lines[i])) for i in departures_table(lines)[1]]
+
+
+def _name_and_keys(cells: list[str]) -> tuple[str, tuple[str, ...]]:
+    """A departures-table row's name (its first cell, unescaped) and the config keys of its last cell."""
+    return cells[1].strip().replace("\\|", "|"), tuple(re.findall(r"`([\w.]+)`", cells[-2]))
 
 
 @dataclass(frozen=True)
@@ -716,10 +717,9 @@ def _worth(r: dict, key: str) -> str:
     return f"{worth_text(benefit, spread, d)} {unit} ({r[f'{key}_reading']})"
 
 
-def render_ablations(root: Path, names: _Names) -> list[str]:
+def render_ablations(found: list[CommittedAblation], root: Path, names: _Names) -> list[str]:
     """What each departure from the paper is worth, from each committed ablation (`flyhil ablate`): its benefit
     in success and in final position error, beside the spread across training seeds."""
-    found = load_ablations(root)
     if not found:
         return []
     lines = ["## Which departures from the paper matter: `flyhil ablate`", "",
@@ -785,7 +785,7 @@ def learner_doc(root: Path, found: list[CommittedAblation]) -> str | None:
     column, names, seen = heads.index(MEASURED), _Names(), set()
     for i in rows:
         cells = split_row(lines[i])
-        name, keys = cells[1].strip().replace("\\|", "|"), re.findall(r"`([\w.]+)`", cells[-2])
+        name, keys = _name_and_keys(cells)
         seen.add(name)
         cells[column] = f" {md_cell(measured_cell(name, found, names) if keys else FLIGHT_TIME)} "
         lines[i] = "|".join(cells)
@@ -885,13 +885,14 @@ def generate(root: Path = ROOT) -> dict[Path, str]:
     """What `flyhil results` writes: {path: text}, RESULTS.md, README.md where it has the markers, and
     docs/learner.md's measured column where it has one."""
     rows = load_rows(root)
-    out = {root / RESULTS_MD: render_results(rows, root)}
+    ablations = load_ablations(root)  # read once: RESULTS.md and docs/learner.md both quote them
+    out = {root / RESULTS_MD: render_results(rows, root, ablations)}
     readme = root / README
     if readme.is_file():
         new = readme_with_block(readme.read_text(encoding="utf-8"), render_readme_block(rows, root))
         if new is not None:
             out[readme] = new
-    if (doc := learner_doc(root, load_ablations(root))) is not None:
+    if (doc := learner_doc(root, ablations)) is not None:
         out[root / LEARNER_DOC] = doc
     return out
 
