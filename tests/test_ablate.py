@@ -520,7 +520,8 @@ def test_the_committed_ablations_check_and_hold_three_seeds_of_every_variant(nam
         assert {"paper-no-model-gradient", "paper-no-critic"} <= set(by_variant)
     # Cells share their seed's model phase where only the agent's settings differ from the default preset's, and
     # not where the policy's shape does (its initial draws precede the model phase's), nor on the paper's schedule.
-    agent_only = {v for v in by_variant if v.startswith("default-agent.")} - {"default-agent.knots"}
+    agent_only = {c.variant.name for c in found if c.variant.preset == "default" and set(c.variant.overlay) == {"agent"}
+                  and "knots" not in c.variant.overlay["agent"]}  # fmt: skip
     assert {c.variant.name for c in found if c.model_phase} == agent_only | {"default"}
     assert all(c.model_phase.out == tmp_path / "data" / f"seed{c.seed}" / "model_phase" for c in found if c.model_phase)
 
